@@ -1,0 +1,118 @@
+"""Control allocation (paper eqs. 4, 6-12) and rotor saturation.
+
+``u_q = [T_q1, tau_11, tau_12, tau_13, T_q2, tau_21, tau_22, tau_23]`` (eq. 7): per-quadrotor thrust
+(N, along the common body z) and body torques (N m). The total ``[T, tau] = Gamma u_q`` (eq. 6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .model import VehicleParams
+
+
+def allocation_matrix(attachments) -> np.ndarray:
+    """Gamma (eq. 8), 4x8: thrust at s_j adds torque s_j x [0, 0, T] = [s_y T, -s_x T, 0]."""
+    gamma = np.zeros((4, 8))
+    for j, s in enumerate(attachments):
+        c = 4 * j
+        gamma[0, c] = 1.0
+        gamma[1, c] = s[1]
+        gamma[2, c] = -s[0]
+        gamma[1:, c + 1:c + 4] = np.eye(3)
+    return gamma
+
+
+def rotor_mixer(arm_length: float, drag_ratio: float) -> np.ndarray:
+    """Eq. 4: [T_qj, tau_j] = mixer @ [F_j1..F_j4] for a plus-configuration quadrotor (N, N m)."""
+    r, k = arm_length, drag_ratio
+    return np.array([[1.0, 1.0, 1.0, 1.0], [0.0, r, 0.0, -r], [-r, 0.0, r, 0.0], [k, -k, k, -k]])
+
+
+@dataclass(frozen=True)
+class RotorLimits:
+    """Per-rotor thrust range [0, max_thrust_per_uav / 4] (N) and the mixer of eq. 4."""
+
+    params: VehicleParams
+    mixer: np.ndarray = field(init=False, repr=False)
+    mixer_inverse: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        mixer = rotor_mixer(self.params.arm_length, self.params.drag_ratio)
+        object.__setattr__(self, "mixer", mixer)
+        object.__setattr__(self, "mixer_inverse", np.linalg.inv(mixer))
+
+    @property
+    def max_rotor_thrust(self) -> float:
+        return self.params.max_thrust_per_uav / 4
+
+    def rotor_forces(self, u_q: np.ndarray) -> np.ndarray:
+        """Saturated rotor forces F (2x4, N) that realize the per-UAV commands as closely as the limits allow."""
+        forces = (self.mixer_inverse @ np.reshape(u_q, (2, 4)).T).T
+        return np.clip(forces, 0.0, self.max_rotor_thrust)
+
+    def produced(self, u_q: np.ndarray) -> np.ndarray:
+        """Per-UAV [T_qj, tau_j] actually produced after rotor saturation (8,)."""
+        return (self.mixer @ self.rotor_forces(u_q).T).T.reshape(8)
+
+    def rotor_speeds(self, u_q: np.ndarray) -> np.ndarray:
+        """Rotor angular speeds S_ji = sqrt(F_ji / k_t) (rad/s), 2x4."""
+        return np.sqrt(self.rotor_forces(u_q) / self.params.thrust_coefficient)
+
+
+@dataclass(frozen=True)
+class ControlAllocator:
+    """Weighted minimum-norm allocation (eqs. 9-12): u_q* = O^-2 Gamma^T (Gamma O^-2 Gamma^T)^-1 w_des.
+
+    weights: d_ji of eq. 10, ordered like u_q; all > 0. The default (1, 1, 1, 1) per UAV makes each
+    quadrotor's own roll torque and the differential thrust share roll control equally.
+    """
+
+    params: VehicleParams = field(default_factory=VehicleParams)
+    weights: tuple[float, ...] = (1.0,) * 8
+    gamma: np.ndarray = field(init=False, repr=False)
+    matrix: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        d = np.asarray(self.weights, dtype=float)
+        if d.shape != (8,) or not np.all(np.isfinite(d)) or np.any(d <= 0):
+            raise ValueError(f"ControlAllocator: weights must be 8 finite values > 0, got {self.weights}")
+        gamma = allocation_matrix(self.params.attachments)
+        o_inv2 = np.diag(1.0 / d)
+        object.__setattr__(self, "gamma", gamma)
+        object.__setattr__(self, "matrix", o_inv2 @ gamma.T @ np.linalg.inv(gamma @ o_inv2 @ gamma.T))
+
+    def allocate(self, wrench_des: np.ndarray) -> np.ndarray:
+        """u_q (8,) for the desired total [T, tau_x, tau_y, tau_z] (N, N m, body frame)."""
+        return self.matrix @ wrench_des
+
+    def allocate_within(self, wrench_des: np.ndarray, limits: RotorLimits) -> np.ndarray:
+        """Like :meth:`allocate`, but shrinks the demand so that no rotor saturates: yaw torque gives way
+        first, then roll/pitch torque, thrust last (yaw authority from rotor drag is the weakest).
+        Returns u_q (8,)."""
+        wrench_des = np.asarray(wrench_des, dtype=float)
+        per_rotor = np.kron(np.eye(2), limits.mixer_inverse) @ self.matrix  # rotor forces per unit demand
+        thrust = per_rotor[:, 0] * wrench_des[0]
+        tilt = per_rotor[:, 1:3] @ wrench_des[1:3]
+        yaw = per_rotor[:, 3] * wrench_des[3]
+        hi = limits.max_rotor_thrust
+        thrust_scale = _feasible_scale(np.zeros(8), thrust, hi)
+        tilt_scale = _feasible_scale(thrust_scale * thrust, tilt, hi)
+        yaw_scale = _feasible_scale(thrust_scale * thrust + tilt_scale * tilt, yaw, hi)
+        scaled = wrench_des * np.array([thrust_scale, tilt_scale, tilt_scale, yaw_scale])
+        return self.matrix @ scaled
+
+    def total(self, u_q: np.ndarray) -> np.ndarray:
+        """[T, tau] = Gamma u_q (eq. 6)."""
+        return self.gamma @ u_q
+
+
+def _feasible_scale(base: np.ndarray, direction: np.ndarray, upper: float) -> float:
+    """Largest s in [0, 1] with 0 <= base + s direction <= upper elementwise (base assumed feasible)."""
+    scale = 1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        up = np.where(direction > 0, (upper - base) / direction, np.inf)
+        down = np.where(direction < 0, -base / direction, np.inf)
+    return float(np.clip(min(scale, up.min(), down.min()), 0.0, 1.0))

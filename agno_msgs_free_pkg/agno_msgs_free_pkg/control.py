@@ -1,0 +1,199 @@
+"""Flight control: adaptive backstepping position control and NFTSMC attitude control.
+
+Following the authors' cited works (Naser et al., Results in Engineering 2025; ACC 2025) in structure;
+the equations below are our derivation for the integrated model of eq. 5 / eq. 13 (errata 4-6).
+
+Position (world ENU), per axis vector form, with m p_dd = F - m g e3 + d (d: push and model error):
+    e1 = p - p_r,  e2 = v - v_r + c1 e1
+    F  = m (a_r - c1 (v - v_r) - e1 - c2 e2) + m g e3 - d^
+    d^_dot = gamma (e2 - sigma d^),  |d^_i| <= d_max
+With V = |e1|^2/2 + |e2|^2/2 + |d - d^|^2 / (2 gamma m):  V_dot = -c1 |e1|^2 - c2 |e2|^2 (sigma = 0, d const),
+so the loop is stable and d^ absorbs a constant push. Thrust T = F . (R e3); the desired tilt points body z
+along F (limited to ``max_tilt``), with yaw from the reference; the ZXY angles follow from
+b = Rz(psi_r)^T F/|F| = [s(theta), -s(phi) c(theta), c(phi) c(theta)].
+
+Attitude (Euler coordinates, J xi_dd + C_r xi_dot = Theta^T tau), per axis with e = xi - xi_d:
+    s = e + alpha sig(e)^g1 + beta sig(e_dot)^g2,     sig(x)^a = |x|^a sign(x),  g1 > g2, 1 < g2 < 2
+    xi_dd_cmd = xi_dd_d - sig(e_dot)^(2-g2) (1 + alpha g1 |e|^(g1-1)) / (beta g2) - k1 s - k2 sig(s)^rho
+    tau = Theta^-T (J xi_dd_cmd + C_r xi_dot)
+so s_dot = beta g2 |e_dot|^(g2-1) (-k1 s - k2 sig(s)^rho): s reaches 0 and e then converges in finite
+time (nonsingular: no negative powers of e_dot). xi_d, xi_d_dot, xi_dd_d come from a critically damped
+second-order command filter on the tilt commands (command-filtered backstepping).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import VehicleParams, coriolis_matrix, euler_rate_matrix, inertia_tensor, rotation_matrix
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Reference trajectory in eta coordinates: eta (m, rad), eta_dot, eta_ddot, each (6,) in world ENU / ZXY.
+
+    Only x, y, z and psi are commanded; phi and theta entries are zero (the position loop sets the tilt).
+    """
+
+    eta: np.ndarray
+    eta_dot: np.ndarray
+    eta_ddot: np.ndarray
+
+    @classmethod
+    def hold(cls, eta: np.ndarray) -> Reference:
+        pose = np.zeros(6)
+        pose[[0, 1, 2, 5]] = np.asarray(eta, dtype=float)[[0, 1, 2, 5]]
+        return cls(pose, np.zeros(6), np.zeros(6))
+
+
+def _positive(name: str, values, length: int) -> np.ndarray:
+    arr = np.asarray(values, dtype=float).reshape(-1)
+    if arr.size == 1:
+        arr = np.repeat(arr, length)
+    if arr.shape != (length,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"{name} must be {length} finite values > 0 (or one), got {values}")
+    return arr
+
+
+def sig(x: np.ndarray, a: float) -> np.ndarray:
+    """|x|^a sign(x), elementwise."""
+    return np.sign(x) * np.abs(x) ** a
+
+
+def wrap_angle(a):
+    """Wrap to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a), 2 * np.pi)
+
+
+@dataclass(frozen=True)
+class PositionGains:
+    """Adaptive backstepping gains: c1, c2 (1/s, per axis), gamma (adaptation rate, N s/m per s),
+    sigma (leakage, 1/s), d_max (bound on the adapted force, N), max_tilt (rad)."""
+
+    c1: tuple[float, float, float] = (2.0, 2.0, 2.5)
+    c2: tuple[float, float, float] = (3.0, 3.0, 4.0)
+    gamma: float = 6.0
+    sigma: float = 0.02
+    d_max: float = 30.0
+    max_tilt: float = 0.6
+
+    def __post_init__(self) -> None:
+        _positive("PositionGains.c1", self.c1, 3)
+        _positive("PositionGains.c2", self.c2, 3)
+        _positive("PositionGains.gamma", self.gamma, 1)
+        _positive("PositionGains.d_max", self.d_max, 1)
+        if not (math.isfinite(self.sigma) and self.sigma >= 0):
+            raise ValueError(f"PositionGains.sigma must be >= 0, got {self.sigma}")
+        if not 0 < self.max_tilt < math.pi / 2:
+            raise ValueError(f"PositionGains.max_tilt must be in (0, pi/2) rad, got {self.max_tilt}")
+
+
+@dataclass(frozen=True)
+class AttitudeGains:
+    """NFTSMC gains per axis (phi, theta, psi): alpha, beta (>0), g1 > g2 in (1, 2), k1 (1/s^2 per rad... ),
+    k2, rho in (0, 1); filter_bandwidth: command filter natural frequency (rad/s)."""
+
+    alpha: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    beta: tuple[float, float, float] = (0.066, 0.066, 0.5)
+    g1: float = 1.5
+    g2: float = 1.2
+    k1: tuple[float, float, float] = (100.0, 150.0, 2.5)
+    k2: tuple[float, float, float] = (5.0, 5.0, 0.3)
+    rho: float = 0.7
+    filter_bandwidth: float = 25.0
+
+    def __post_init__(self) -> None:
+        for name in ("alpha", "beta", "k1", "k2"):
+            _positive(f"AttitudeGains.{name}", getattr(self, name), 3)
+        if not (1 < self.g2 < 2 and self.g1 > self.g2):
+            raise ValueError(f"AttitudeGains: need 1 < g2 < 2 and g1 > g2, got g1={self.g1}, g2={self.g2}")
+        if not 0 < self.rho < 1:
+            raise ValueError(f"AttitudeGains.rho must be in (0, 1), got {self.rho}")
+        _positive("AttitudeGains.filter_bandwidth", self.filter_bandwidth, 1)
+
+
+class FlightController:
+    """Position (adaptive backstepping) + attitude (NFTSMC) control: measured state and reference ->
+    desired total [T, tau_x, tau_y, tau_z] (N, N m, body FLU)."""
+
+    def __init__(self, params: VehicleParams = VehicleParams(), position: PositionGains = PositionGains(),
+                 attitude: AttitudeGains = AttitudeGains()) -> None:
+        self.params, self.position_gains, self.attitude_gains = params, position, attitude
+        self._inertia = np.asarray(params.inertia, dtype=float)
+        self._c1, self._c2 = np.asarray(position.c1), np.asarray(position.c2)
+        self._alpha, self._beta = np.asarray(attitude.alpha), np.asarray(attitude.beta)
+        self._k1, self._k2 = np.asarray(attitude.k1), np.asarray(attitude.k2)
+        self.reset()
+
+    def reset(self) -> None:
+        self.disturbance = np.zeros(3)
+        self._tilt: np.ndarray | None = None  # command filter state [phi, theta, phi_dot, theta_dot]
+        self._t: float | None = None
+
+    def update(self, t: float, eta: np.ndarray, eta_dot: np.ndarray, ref: Reference) -> np.ndarray:
+        dt = 0.0 if self._t is None else max(0.0, t - self._t)
+        self._t = t
+        force = self._position(dt, eta, eta_dot, ref)
+        xi, xi_dot = eta[3:], eta_dot[3:]
+        rot = rotation_matrix(xi)
+        thrust = max(0.0, float(force @ rot[:, 2]))
+        tilt_cmd = self._tilt_from_force(force, ref.eta[5])
+        xi_d, xi_d_dot, xi_d_ddot = self._filter(dt, tilt_cmd, ref)
+        return np.concatenate([[thrust], self._attitude(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot)])
+
+    def _position(self, dt: float, eta, eta_dot, ref: Reference) -> np.ndarray:
+        g, m = self.position_gains, self.params.mass
+        e_v = eta_dot[:3] - ref.eta_dot[:3]
+        e1 = eta[:3] - ref.eta[:3]
+        e2 = e_v + self._c1 * e1
+        d_dot = g.gamma * (e2 - g.sigma * self.disturbance)
+        self.disturbance = np.clip(self.disturbance + dt * d_dot, -g.d_max, g.d_max)
+        force = m * (ref.eta_ddot[:3] - self._c1 * e_v - e1 - self._c2 * e2) - self.disturbance
+        force[2] += m * self.params.g
+        # Keep thrust up and tilt bounded: scale the horizontal demand, never the vertical.
+        force[2] = max(force[2], 0.2 * m * self.params.g)
+        horizontal = math.hypot(force[0], force[1])
+        limit = math.tan(g.max_tilt) * force[2]
+        if horizontal > limit:
+            force[:2] *= limit / horizontal
+        return force
+
+    @staticmethod
+    def _tilt_from_force(force: np.ndarray, yaw: float) -> np.ndarray:
+        c, s = math.cos(yaw), math.sin(yaw)
+        bx = (c * force[0] + s * force[1])
+        by = (-s * force[0] + c * force[1])
+        bz = force[2]
+        return np.array([math.atan2(-by, bz), math.atan2(bx, math.hypot(by, bz))])
+
+    def _filter(self, dt: float, tilt_cmd: np.ndarray, ref: Reference):
+        """Critically damped 2nd-order command filter on (phi, theta); yaw comes from the reference."""
+        wn = self.attitude_gains.filter_bandwidth
+        if self._tilt is None:
+            self._tilt = np.concatenate([tilt_cmd, np.zeros(2)])
+        angle, rate = self._tilt[:2], self._tilt[2:]
+        accel = wn * wn * (tilt_cmd - angle) - 2 * wn * rate
+        if dt > 0:
+            # Semi-implicit Euler keeps the filter stable for wn dt up to ~1.
+            rate = rate + dt * accel
+            angle = angle + dt * rate
+            self._tilt = np.concatenate([angle, rate])
+            accel = wn * wn * (tilt_cmd - angle) - 2 * wn * rate
+        xi_d = np.array([angle[0], angle[1], ref.eta[5]])
+        xi_d_dot = np.array([rate[0], rate[1], ref.eta_dot[5]])
+        xi_d_ddot = np.array([accel[0], accel[1], ref.eta_ddot[5]])
+        return xi_d, xi_d_dot, xi_d_ddot
+
+    def _attitude(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot) -> np.ndarray:
+        g = self.attitude_gains
+        e = xi - xi_d
+        e[2] = wrap_angle(e[2])
+        e_dot = xi_dot - xi_d_dot
+        s = e + self._alpha * sig(e, g.g1) + self._beta * sig(e_dot, g.g2)
+        equivalent = sig(e_dot, 2 - g.g2) * (1 + self._alpha * g.g1 * np.abs(e) ** (g.g1 - 1)) / (self._beta * g.g2)
+        xi_ddot_cmd = xi_d_ddot - equivalent - self._k1 * s - self._k2 * sig(s, g.rho)
+        generalized = inertia_tensor(xi, self._inertia) @ xi_ddot_cmd + coriolis_matrix(xi, xi_dot, self._inertia) @ xi_dot
+        return np.linalg.solve(euler_rate_matrix(xi).T, generalized)

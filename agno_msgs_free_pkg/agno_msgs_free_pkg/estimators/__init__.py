@@ -1,0 +1,65 @@
+"""Estimator registry: one interface (:class:`WrenchEstimator`), one line per estimator.
+
+>>> est = make_estimator("agno", dt=0.01)
+>>> est.update(0.0, eta, eta_dot, u)   # -> [f_ex world (N), M_ex body (N m)]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import fields
+
+from ..model import VehicleParams
+from .agno import AdaptiveGainObserver, AgnoConfig
+from .base import WrenchEstimator
+from .ekf import EkfConfig, ExtendedKalmanFilter
+
+# Our tuned AGNO-family preset: per-channel bandwidth with an output low-pass (see README, tuning sweep).
+TUNED_BANDWIDTH = (4.0, 4.0, 4.0, 4.0, 4.0, 4.0)
+TUNED_OUTPUT_FILTER = (8.0, 8.0, 8.0, 8.0, 8.0, 8.0)
+
+_Factory = Callable[..., WrenchEstimator]
+
+
+def _agno(name: str, **preset) -> _Factory:
+    def factory(params: VehicleParams, dt: float, **options) -> WrenchEstimator:
+        return AdaptiveGainObserver(params, dt, _config(AgnoConfig, {**preset, **options}, name), name=name)
+    return factory
+
+
+def _ekf(params: VehicleParams, dt: float, **options) -> WrenchEstimator:
+    return ExtendedKalmanFilter(params, dt, _config(EkfConfig, options, "ekf"))
+
+
+_REGISTRY: dict[str, _Factory] = {
+    "agno": _agno("agno"),
+    "agno_literal": _agno("agno_literal", kappa_rate_compensation=False),
+    "agno_tuned": _agno("agno_tuned", bandwidth=TUNED_BANDWIDTH, output_filter=TUNED_OUTPUT_FILTER),
+    "ekf": _ekf,
+}
+
+
+def _config(cls, options: dict, name: str):
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise ValueError(f"estimator {name!r}: unknown option(s) {unknown}; known: {sorted(known)}")
+    return cls(**options)
+
+
+def available_estimators() -> tuple[str, ...]:
+    """Registered estimator names."""
+    return tuple(_REGISTRY)
+
+
+def make_estimator(name: str, params: VehicleParams = VehicleParams(), dt: float = 0.01, **options) -> WrenchEstimator:
+    """Build a registered estimator; options are fields of its config (e.g. k0=1.0 for agno, q_wrench for ekf)."""
+    try:
+        factory = _REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown estimator {name!r}; available: {', '.join(_REGISTRY)}") from None
+    return factory(params, dt, **options)
+
+
+__all__ = ["AdaptiveGainObserver", "AgnoConfig", "EkfConfig", "ExtendedKalmanFilter", "WrenchEstimator",
+           "available_estimators", "make_estimator"]

@@ -1,0 +1,42 @@
+"""Evaluation metrics: the four channels the paper reports and their RMSE."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+CHANNELS = ("fx", "fy", "fz", "mz")
+"""f_x, f_y, f_z (world ENU, N) and m_z (torque about world z, N m)."""
+
+
+def world_channels(wrench: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """[f_x, f_y, f_z, m_z] from [f_ex world, M_ex body] at attitude xi: m_z = (R(xi) M_body)_z."""
+    sf, cf = math.sin(xi[0]), math.cos(xi[0])
+    st, ct = math.sin(xi[1]), math.cos(xi[1])
+    return np.array([wrench[0], wrench[1], wrench[2], -cf * st * wrench[3] + sf * wrench[4] + cf * ct * wrench[5]])
+
+
+def rmse(estimate: np.ndarray, truth: np.ndarray) -> dict[str, float]:
+    """Per-channel root-mean-square error over rows of (N, 4) arrays of CHANNELS."""
+    err = np.asarray(estimate, dtype=float) - np.asarray(truth, dtype=float)
+    if err.ndim != 2 or err.shape[1] != 4:
+        raise ValueError(f"rmse: expected (N, 4) arrays, got {err.shape}")
+    return {c: float(np.sqrt(np.mean(err[:, i] ** 2))) for i, c in enumerate(CHANNELS)}
+
+
+def metrics_table(truth_world: np.ndarray, estimates_world: dict[str, np.ndarray],
+                  us_per_step: dict[str, float]) -> dict[str, dict]:
+    """The metrics.json schema: {name: {"rmse": {fx, fy, fz, mz}, "us_per_step": float}}."""
+    return {name: {"rmse": rmse(est, truth_world), "us_per_step": float(us_per_step.get(name, math.nan))}
+            for name, est in estimates_world.items()}
+
+
+def format_table(table: dict[str, dict]) -> str:
+    """Fixed-width RMSE table for terminals."""
+    lines = [f"{'estimator':<14}" + "".join(f"{c + (' [N m]' if c == 'mz' else ' [N]'):>12}" for c in CHANNELS)
+             + f"{'us/step':>10}"]
+    for name, row in table.items():
+        lines.append(f"{name:<14}" + "".join(f"{row['rmse'][c]:>12.4f}" for c in CHANNELS)
+                     + f"{row['us_per_step']:>10.1f}")
+    return "\n".join(lines)

@@ -1,0 +1,147 @@
+"""Human-push scenarios (as data) and the measurement-noise model.
+
+A scenario is a table of keyframes (t [s], f_x, f_y, f_z [N, world ENU], m_z [N m, about world z]),
+linearly interpolated: a level is two keyframes with the same values, a push onset is a short ramp.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# paper70: the paper's 70-s run (Sec. V, Fig. 5) gives only its phases; this profile has them (erratum 16):
+#   rapid start 0-2 s, direction reversals 8-12 s, bidirectional motion 32-36 s,
+#   coupled force-torque 43-56 s; plus vertical pushes and releases in between.
+PAPER70_KEYFRAMES: tuple[tuple[float, float, float, float, float], ...] = (
+    # t     fx     fy     fz     mz
+    (0.0, 0.0, 0.0, 0.0, 0.0),
+    (0.3, 0.0, 0.0, 0.0, 0.0),
+    (0.8, 3.0, 0.0, 0.0, 0.0),     # rapid start
+    (4.0, 3.0, 0.0, 0.0, 0.0),
+    (5.0, 1.5, 1.5, 0.0, 0.0),
+    (8.0, 1.5, 1.5, 0.0, 0.0),
+    (8.6, -3.0, 1.5, 0.0, 0.0),    # reversal in x
+    (10.0, -3.0, 1.5, 0.0, 0.0),
+    (10.6, 2.0, 1.5, 0.0, 0.0),    # reversal back
+    (11.0, 2.0, 1.5, 0.0, 0.0),
+    (11.5, 2.0, -1.5, 0.0, 0.0),   # reversal in y
+    (12.5, 2.0, -1.5, 0.0, 0.0),
+    (13.0, 0.0, 0.0, 0.0, 0.0),    # release
+    (15.0, 0.0, 0.0, 0.0, 0.0),
+    (15.8, 0.0, 0.0, 2.0, 0.0),    # lift
+    (18.0, 0.0, 0.0, 2.0, 0.0),
+    (19.0, 0.0, 0.0, 0.0, 0.0),
+    (20.0, 0.0, 0.0, 0.0, 0.0),
+    (21.0, 0.0, 2.0, 0.0, 0.0),
+    (25.0, 0.0, 2.0, 0.0, 0.0),
+    (26.0, -2.0, 0.5, 0.0, 0.0),
+    (30.0, -2.0, 0.5, 0.0, 0.0),
+    (31.0, 0.0, 0.0, 0.0, 0.0),
+    (32.0, 0.0, 0.0, 0.0, 0.0),
+    (32.4, 2.5, -2.0, 0.0, 0.0),   # bidirectional: x and y reverse together, twice
+    (33.4, 2.5, -2.0, 0.0, 0.0),
+    (34.0, -2.5, 2.0, 0.0, 0.0),
+    (35.0, -2.5, 2.0, 0.0, 0.0),
+    (35.6, 2.5, -2.0, 0.0, 0.0),
+    (36.0, 2.5, -2.0, 0.0, 0.0),
+    (36.8, 0.0, 0.0, 0.0, 0.0),
+    (38.0, 0.0, 0.0, 0.0, 0.0),
+    (38.8, 0.0, 0.0, -1.5, 0.0),   # push down
+    (41.0, 0.0, 0.0, -1.5, 0.0),
+    (42.0, 0.0, 0.0, 0.0, 0.0),
+    (43.0, 0.0, 0.0, 0.0, 0.0),
+    (43.8, 2.0, 0.0, 0.0, 0.4),    # coupled force-torque
+    (46.5, 2.0, 0.0, 0.0, 0.4),
+    (47.5, 0.0, 1.5, 0.0, -0.4),
+    (50.5, 0.0, 1.5, 0.0, -0.4),
+    (51.5, -2.0, 0.0, 1.0, 0.3),
+    (54.5, -2.0, 0.0, 1.0, 0.3),
+    (56.0, 0.0, 0.0, 0.0, 0.0),
+    (58.0, 0.0, 0.0, 0.0, 0.0),
+    (59.0, 0.0, -1.0, 0.0, 0.0),
+    (63.0, 0.0, -1.0, 0.0, 0.0),
+    (64.0, 0.0, 0.0, 0.0, 0.0),
+    (70.0, 0.0, 0.0, 0.0, 0.0),
+)
+
+PAPER70_PHASES: tuple[tuple[float, float, str], ...] = (
+    (0.0, 2.0, "rapid start"),
+    (8.0, 12.0, "reversals"),
+    (32.0, 36.0, "bidirectional"),
+    (43.0, 56.0, "coupled force-torque"),
+)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A timed human-wrench profile; ``wrench(t)`` is the plant's HumanWrench (world frame)."""
+
+    name: str
+    keyframes: tuple[tuple[float, float, float, float, float], ...]
+    phases: tuple[tuple[float, float, str], ...] = ()
+
+    def __post_init__(self) -> None:
+        table = np.asarray(self.keyframes, dtype=float)
+        if table.ndim != 2 or table.shape[1] != 5 or len(table) < 2:
+            raise ValueError(f"scenario {self.name!r}: keyframes must be rows (t, fx, fy, fz, mz), at least two")
+        if not np.all(np.isfinite(table)) or np.any(np.diff(table[:, 0]) <= 0) or table[0, 0] != 0:
+            raise ValueError(f"scenario {self.name!r}: keyframe times must start at 0 and increase; values finite")
+        object.__setattr__(self, "_table", table)
+
+    @property
+    def duration(self) -> float:
+        return float(self._table[-1, 0])
+
+    def wrench(self, t: float) -> np.ndarray:
+        """[f_x, f_y, f_z, 0, 0, m_z] at time t (s): world force (N) and world torque (N m)."""
+        table = self._table
+        out = np.zeros(6)
+        for i, col in enumerate((0, 1, 2, 5)):
+            out[col] = np.interp(t, table[:, 0], table[:, i + 1])
+        return out
+
+    def shortened(self, duration: float) -> Scenario:
+        """The same profile cut at ``duration`` s (for quick tests)."""
+        table = self._table
+        keep = [tuple(row) for row in table if row[0] < duration]
+        last = (duration, *(np.interp(duration, table[:, 0], table[:, i]) for i in range(1, 5)))
+        return Scenario(f"{self.name}[:{duration:g}s]", tuple(keep) + (tuple(float(v) for v in last),),
+                        tuple(p for p in self.phases if p[0] < duration))
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "paper70": Scenario("paper70", PAPER70_KEYFRAMES, PAPER70_PHASES),
+    "hover": Scenario("hover", ((0.0, 0.0, 0.0, 0.0, 0.0), (10.0, 0.0, 0.0, 0.0, 0.0))),
+}
+
+
+def get_scenario(name: str) -> Scenario:
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; available: {', '.join(SCENARIOS)}") from None
+
+
+@dataclass(frozen=True)
+class MeasurementNoise:
+    """White Gaussian noise on the measurements (motion-capture-like, ERRATA "Measurement noise"):
+    position (m), attitude (rad, on each ZXY angle), linear velocity (m/s), Euler rates (rad/s)."""
+
+    position: float = 0.003
+    attitude: float = 0.003
+    velocity: float = 0.02
+    euler_rate: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not all(np.isfinite(v) and v >= 0 for v in self.sigmas()):
+            raise ValueError(f"MeasurementNoise: sigmas must be finite and >= 0, got {self}")
+
+    def sigmas(self) -> np.ndarray:
+        """Standard deviations of [eta (6), eta_dot (6)]."""
+        return np.repeat([self.position, self.attitude, self.velocity, self.euler_rate], 3)
+
+    def sample(self, eta: np.ndarray, eta_dot: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Noisy copies of (eta, eta_dot); draws 12 normals from rng."""
+        noise = rng.standard_normal(12) * self.sigmas()
+        return eta + noise[:6], eta_dot + noise[6:]
