@@ -2,19 +2,10 @@
 
 from __future__ import annotations
 
-import os
-import sys
 from pathlib import Path
-
-os.environ.setdefault("MPLBACKEND", "Agg")
 
 import numpy as np
 import pytest
-
-_PKG_ROOT = Path(__file__).resolve().parents[1] / "agno_msgs_free_pkg"
-if str(_PKG_ROOT) not in sys.path:
-    sys.path.insert(0, str(_PKG_ROOT))
-
 from agno_msgs_free_pkg.plotting import CHANNELS, rmse, write_figures
 from matplotlib.image import imread
 

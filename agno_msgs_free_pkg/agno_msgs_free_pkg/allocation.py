@@ -74,6 +74,7 @@ class ControlAllocator:
     weights: tuple[float, ...] = (1.0,) * 8
     gamma: np.ndarray = field(init=False, repr=False)
     matrix: np.ndarray = field(init=False, repr=False)
+    _per_rotor: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         d = np.asarray(self.weights, dtype=float)
@@ -82,37 +83,43 @@ class ControlAllocator:
         gamma = allocation_matrix(self.params.attachments)
         o_inv2 = np.diag(1.0 / d)
         object.__setattr__(self, "gamma", gamma)
-        object.__setattr__(self, "matrix", o_inv2 @ gamma.T @ np.linalg.inv(gamma @ o_inv2 @ gamma.T))
+        matrix = o_inv2 @ gamma.T @ np.linalg.inv(gamma @ o_inv2 @ gamma.T)
+        object.__setattr__(self, "matrix", matrix)
+        mixer_inverse = np.linalg.inv(rotor_mixer(self.params.arm_length, self.params.drag_ratio))
+        object.__setattr__(self, "_per_rotor", np.kron(np.eye(2), mixer_inverse) @ matrix)
 
     def allocate(self, wrench_des: np.ndarray) -> np.ndarray:
         """u_q (8,) for the desired total [T, tau_x, tau_y, tau_z] (N, N m, body frame)."""
         return self.matrix @ wrench_des
 
-    def allocate_within(self, wrench_des: np.ndarray, limits: RotorLimits) -> np.ndarray:
-        """Like :meth:`allocate`, but shrinks the demand so that no rotor saturates: yaw torque gives way
-        first, then roll/pitch torque, thrust last (yaw authority from rotor drag is the weakest).
-        Returns u_q (8,)."""
-        wrench_des = np.asarray(wrench_des, dtype=float)
-        per_rotor = np.kron(np.eye(2), limits.mixer_inverse) @ self.matrix  # rotor forces per unit demand
-        thrust = per_rotor[:, 0] * wrench_des[0]
-        tilt = per_rotor[:, 1:3] @ wrench_des[1:3]
-        yaw = per_rotor[:, 3] * wrench_des[3]
-        hi = limits.max_rotor_thrust
-        thrust_scale = _feasible_scale(np.zeros(8), thrust, hi)
-        tilt_scale = _feasible_scale(thrust_scale * thrust, tilt, hi)
-        yaw_scale = _feasible_scale(thrust_scale * thrust + tilt_scale * tilt, yaw, hi)
-        scaled = wrench_des * np.array([thrust_scale, tilt_scale, tilt_scale, yaw_scale])
-        return self.matrix @ scaled
+    def allocate_within(self, wrench_des: np.ndarray) -> np.ndarray:
+        """Like :meth:`allocate`, but shrinks the demand so that no rotor leaves [0, max_thrust_per_uav / 4]:
+        yaw torque gives way first, then roll/pitch torque, thrust last (yaw authority from rotor drag is
+        the weakest). Returns u_q (8,)."""
+        w = np.asarray(wrench_des, dtype=float)
+        per_rotor = self._per_rotor  # rotor forces per unit of each demand channel, 8x4
+        hi = self.params.max_thrust_per_uav / 4
+        thrust = (per_rotor[:, 0] * w[0]).tolist()
+        tilt = (per_rotor[:, 1:3] @ w[1:3]).tolist()
+        yaw = (per_rotor[:, 3] * w[3]).tolist()
+        s_thrust = _feasible_scale([0.0] * 8, thrust, hi)
+        base = [s_thrust * x for x in thrust]
+        s_tilt = _feasible_scale(base, tilt, hi)
+        base = [x + s_tilt * y for x, y in zip(base, tilt)]
+        s_yaw = _feasible_scale(base, yaw, hi)
+        return self.matrix @ (w * np.array([s_thrust, s_tilt, s_tilt, s_yaw]))
 
     def total(self, u_q: np.ndarray) -> np.ndarray:
         """[T, tau] = Gamma u_q (eq. 6)."""
         return self.gamma @ u_q
 
 
-def _feasible_scale(base: np.ndarray, direction: np.ndarray, upper: float) -> float:
+def _feasible_scale(base: list, direction: list, upper: float) -> float:
     """Largest s in [0, 1] with 0 <= base + s direction <= upper elementwise (base assumed feasible)."""
     scale = 1.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        up = np.where(direction > 0, (upper - base) / direction, np.inf)
-        down = np.where(direction < 0, -base / direction, np.inf)
-    return float(np.clip(min(scale, up.min(), down.min()), 0.0, 1.0))
+    for x, d in zip(base, direction):
+        if d > 0 and x + d > upper:
+            scale = min(scale, (upper - x) / d)
+        elif d < 0 and x + d < 0:
+            scale = min(scale, -x / d)
+    return max(scale, 0.0)

@@ -15,7 +15,7 @@ b = Rz(psi_r)^T F/|F| = [s(theta), -s(phi) c(theta), c(phi) c(theta)].
 Attitude (Euler coordinates, J xi_dd + C_r xi_dot = Theta^T tau), per axis with e = xi - xi_d:
     s = e + alpha sig(e)^g1 + beta sig(e_dot)^g2,     sig(x)^a = |x|^a sign(x),  g1 > g2, 1 < g2 < 2
     xi_dd_cmd = xi_dd_d - sig(e_dot)^(2-g2) (1 + alpha g1 |e|^(g1-1)) / (beta g2) - k1 s - k2 sig(s)^rho
-    tau = Theta^-T (J xi_dd_cmd + C_r xi_dot)
+    tau = Theta^-T (J xi_dd_cmd + C_r xi_dot) = I (Theta xi_dd_cmd + Thetadot xi_dot) + omega x I omega
 so s_dot = beta g2 |e_dot|^(g2-1) (-k1 s - k2 sig(s)^rho): s reaches 0 and e then converges in finite
 time (nonsingular: no negative powers of e_dot). xi_d, xi_d_dot, xi_dd_d come from a critically damped
 second-order command filter on the tilt commands (command-filtered backstepping).
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import VehicleParams, coriolis_matrix, euler_rate_matrix, inertia_tensor, rotation_matrix
+from .model import VehicleParams, body_torque
 
 
 @dataclass(frozen=True)
@@ -73,9 +73,9 @@ class PositionGains:
     """Adaptive backstepping gains: c1, c2 (1/s, per axis), gamma (adaptation rate, N s/m per s),
     sigma (leakage, 1/s), d_max (bound on the adapted force, N), max_tilt (rad)."""
 
-    c1: tuple[float, float, float] = (2.0, 2.0, 2.5)
-    c2: tuple[float, float, float] = (3.0, 3.0, 4.0)
-    gamma: float = 6.0
+    c1: tuple[float, float, float] = (1.2, 1.2, 2.0)
+    c2: tuple[float, float, float] = (2.0, 2.0, 3.0)
+    gamma: float = 2.0
     sigma: float = 0.02
     d_max: float = 30.0
     max_tilt: float = 0.6
@@ -94,16 +94,18 @@ class PositionGains:
 @dataclass(frozen=True)
 class AttitudeGains:
     """NFTSMC gains per axis (phi, theta, psi): alpha, beta (>0), g1 > g2 in (1, 2), k1 (1/s^2 per rad... ),
-    k2, rho in (0, 1); filter_bandwidth: command filter natural frequency (rad/s)."""
+    k2, rho in (0, 1); filter_bandwidth: command filter natural frequency (rad/s); max_angular_acceleration:
+    bound on the commanded Euler accelerations (rad/s^2), set below the rotors' authority per axis."""
 
     alpha: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    beta: tuple[float, float, float] = (0.066, 0.066, 0.5)
+    beta: tuple[float, float, float] = (0.25, 0.15, 1.2)
     g1: float = 1.5
     g2: float = 1.2
-    k1: tuple[float, float, float] = (100.0, 150.0, 2.5)
-    k2: tuple[float, float, float] = (5.0, 5.0, 0.3)
+    k1: tuple[float, float, float] = (36.0, 100.0, 1.5)
+    k2: tuple[float, float, float] = (1.0, 2.0, 0.1)
     rho: float = 0.7
-    filter_bandwidth: float = 25.0
+    filter_bandwidth: float = 10.0
+    max_angular_acceleration: tuple[float, float, float] = (6.0, 40.0, 0.25)
 
     def __post_init__(self) -> None:
         for name in ("alpha", "beta", "k1", "k2"):
@@ -113,6 +115,7 @@ class AttitudeGains:
         if not 0 < self.rho < 1:
             raise ValueError(f"AttitudeGains.rho must be in (0, 1), got {self.rho}")
         _positive("AttitudeGains.filter_bandwidth", self.filter_bandwidth, 1)
+        _positive("AttitudeGains.max_angular_acceleration", self.max_angular_acceleration, 3)
 
 
 class FlightController:
@@ -124,25 +127,27 @@ class FlightController:
         self.params, self.position_gains, self.attitude_gains = params, position, attitude
         self._inertia = np.asarray(params.inertia, dtype=float)
         self._c1, self._c2 = np.asarray(position.c1), np.asarray(position.c2)
-        self._alpha, self._beta = np.asarray(attitude.alpha), np.asarray(attitude.beta)
-        self._k1, self._k2 = np.asarray(attitude.k1), np.asarray(attitude.k2)
+        self._alpha, self._beta = tuple(attitude.alpha), tuple(attitude.beta)
+        self._k1, self._k2 = tuple(attitude.k1), tuple(attitude.k2)
+        self._acc_max = tuple(attitude.max_angular_acceleration)
         self.reset()
 
     def reset(self) -> None:
         self.disturbance = np.zeros(3)
-        self._tilt: np.ndarray | None = None  # command filter state [phi, theta, phi_dot, theta_dot]
+        self._tilt: list | None = None  # command filter state [phi, theta, phi_dot, theta_dot]
         self._t: float | None = None
 
     def update(self, t: float, eta: np.ndarray, eta_dot: np.ndarray, ref: Reference) -> np.ndarray:
         dt = 0.0 if self._t is None else max(0.0, t - self._t)
         self._t = t
         force = self._position(dt, eta, eta_dot, ref)
-        xi, xi_dot = eta[3:], eta_dot[3:]
-        rot = rotation_matrix(xi)
-        thrust = max(0.0, float(force @ rot[:, 2]))
-        tilt_cmd = self._tilt_from_force(force, ref.eta[5])
-        xi_d, xi_d_dot, xi_d_ddot = self._filter(dt, tilt_cmd, ref)
-        return np.concatenate([[thrust], self._attitude(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot)])
+        xi, xi_dot = eta[3:].tolist(), eta_dot[3:].tolist()
+        sf, cf, st, ct, sp, cp = (f(a) for a in xi for f in (math.sin, math.cos))
+        # T = F . (R e3): thrust along the current body z.
+        body_z = (cp * st + sp * sf * ct, sp * st - cp * sf * ct, cf * ct)
+        thrust = max(0.0, force[0] * body_z[0] + force[1] * body_z[1] + force[2] * body_z[2])
+        xi_d, xi_d_dot, xi_d_ddot = self._filter(dt, self._tilt_from_force(force, ref.eta[5]), ref)
+        return np.array([thrust, *self._attitude(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot)])
 
     def _position(self, dt: float, eta, eta_dot, ref: Reference) -> np.ndarray:
         g, m = self.position_gains, self.params.mass
@@ -162,38 +167,45 @@ class FlightController:
         return force
 
     @staticmethod
-    def _tilt_from_force(force: np.ndarray, yaw: float) -> np.ndarray:
+    def _tilt_from_force(force: np.ndarray, yaw: float) -> tuple[float, float]:
         c, s = math.cos(yaw), math.sin(yaw)
-        bx = (c * force[0] + s * force[1])
-        by = (-s * force[0] + c * force[1])
+        bx = c * force[0] + s * force[1]
+        by = -s * force[0] + c * force[1]
         bz = force[2]
-        return np.array([math.atan2(-by, bz), math.atan2(bx, math.hypot(by, bz))])
+        return math.atan2(-by, bz), math.atan2(bx, math.hypot(by, bz))
 
-    def _filter(self, dt: float, tilt_cmd: np.ndarray, ref: Reference):
+    def _filter(self, dt: float, tilt_cmd: tuple[float, float], ref: Reference):
         """Critically damped 2nd-order command filter on (phi, theta); yaw comes from the reference."""
         wn = self.attitude_gains.filter_bandwidth
         if self._tilt is None:
-            self._tilt = np.concatenate([tilt_cmd, np.zeros(2)])
+            self._tilt = [*tilt_cmd, 0.0, 0.0]
         angle, rate = self._tilt[:2], self._tilt[2:]
-        accel = wn * wn * (tilt_cmd - angle) - 2 * wn * rate
         if dt > 0:
             # Semi-implicit Euler keeps the filter stable for wn dt up to ~1.
-            rate = rate + dt * accel
-            angle = angle + dt * rate
-            self._tilt = np.concatenate([angle, rate])
-            accel = wn * wn * (tilt_cmd - angle) - 2 * wn * rate
-        xi_d = np.array([angle[0], angle[1], ref.eta[5]])
-        xi_d_dot = np.array([rate[0], rate[1], ref.eta_dot[5]])
-        xi_d_ddot = np.array([accel[0], accel[1], ref.eta_ddot[5]])
-        return xi_d, xi_d_dot, xi_d_ddot
+            rate = [r + dt * (wn * wn * (c - a) - 2 * wn * r) for a, r, c in zip(angle, rate, tilt_cmd)]
+            angle = [a + dt * r for a, r in zip(angle, rate)]
+            self._tilt = [*angle, *rate]
+        accel = [wn * wn * (c - a) - 2 * wn * r for a, r, c in zip(angle, rate, tilt_cmd)]
+        yaw = ref.eta[5], ref.eta_dot[5], ref.eta_ddot[5]
+        return [*angle, yaw[0]], [*rate, yaw[1]], [*accel, yaw[2]]
 
-    def _attitude(self, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot) -> np.ndarray:
+    def _attitude(self, xi: list, xi_dot: list, xi_d: list, xi_d_dot: list, xi_d_ddot: list) -> list:
         g = self.attitude_gains
-        e = xi - xi_d
-        e[2] = wrap_angle(e[2])
-        e_dot = xi_dot - xi_d_dot
-        s = e + self._alpha * sig(e, g.g1) + self._beta * sig(e_dot, g.g2)
-        equivalent = sig(e_dot, 2 - g.g2) * (1 + self._alpha * g.g1 * np.abs(e) ** (g.g1 - 1)) / (self._beta * g.g2)
-        xi_ddot_cmd = xi_d_ddot - equivalent - self._k1 * s - self._k2 * sig(s, g.rho)
-        generalized = inertia_tensor(xi, self._inertia) @ xi_ddot_cmd + coriolis_matrix(xi, xi_dot, self._inertia) @ xi_dot
-        return np.linalg.solve(euler_rate_matrix(xi).T, generalized)
+        xi_ddot_cmd = []
+        for i in range(3):
+            e = xi[i] - xi_d[i]
+            if i == 2:
+                e = (e + math.pi) % (2 * math.pi) - math.pi
+            e_dot = xi_dot[i] - xi_d_dot[i]
+            alpha, beta = self._alpha[i], self._beta[i]
+            s = e + alpha * _sig(e, g.g1) + beta * _sig(e_dot, g.g2)
+            equivalent = _sig(e_dot, 2 - g.g2) * (1 + alpha * g.g1 * abs(e) ** (g.g1 - 1)) / (beta * g.g2)
+            cmd = xi_d_ddot[i] - equivalent - self._k1[i] * s - self._k2[i] * _sig(s, g.rho)
+            # Stay inside what the rotors can deliver: a saturated NFTSMC loses its reaching property and
+            # drags the position loop with it.
+            xi_ddot_cmd.append(min(max(cmd, -self._acc_max[i]), self._acc_max[i]))
+        return body_torque(xi, xi_dot, xi_ddot_cmd, self.params.inertia)
+
+
+def _sig(x: float, a: float) -> float:
+    return math.copysign(abs(x) ** a, x)

@@ -65,11 +65,19 @@ class VehicleParams:
             (2 * self.max_thrust_per_uav > self.mass * self.g,
              "two UAVs at max_thrust_per_uav cannot lift mass*g"),
         ]
+        scalars = (self.mass, self.g, *self.inertia, *(v for s in self.attachments for v in s), self.quad_mass,
+                   self.payload_radius, self.arm_length, self.thrust_coefficient, self.drag_coefficient,
+                   self.max_thrust_per_uav)
+        if not all(math.isfinite(v) for v in scalars):
+            raise ValueError("VehicleParams: all values must be finite")
         for ok, reason in checks:
             if not ok:
                 raise ValueError(f"VehicleParams: {reason}")
-        if not all(math.isfinite(v) for v in (self.mass, self.g, *self.inertia)):
-            raise ValueError("VehicleParams: values must be finite")
+        s1, s2 = np.asarray(self.attachments, dtype=float)
+        # The body frame is at the CoM with a diagonal inertia (Assumption 3, erratum 15): the two
+        # quadrotors must sit symmetrically on body y, or the model's I and CoM would be wrong.
+        if np.abs(s1 + s2).max() > 1e-9 or abs(s1[0]) + abs(s1[2]) > 1e-9 or s1[1] == 0:
+            raise ValueError(f"VehicleParams: attachments must be (0, +-L/2, 0) about the CoM, got {self.attachments}")
         object.__setattr__(self, "inertia_matrix", np.diag(np.asarray(self.inertia, dtype=float)))
         quad = quad_inertia(self)
         if np.any(quad <= 0):
@@ -208,8 +216,28 @@ def body_wrench(generalized: np.ndarray, xi: np.ndarray) -> np.ndarray:
 
 
 def body_rates_to_euler_rates(xi: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """xi_dot = Theta^-1 omega_body; singular at phi = +-90 deg."""
-    return np.linalg.solve(euler_rate_matrix(xi), omega)
+    """xi_dot = Theta^-1 omega_body (closed form; det Theta = cos(phi), singular at phi = +-90 deg)."""
+    sf, cf = math.sin(xi[0]), math.cos(xi[0])
+    st, ct = math.sin(xi[1]), math.cos(xi[1])
+    w1, w2, w3 = omega
+    psi_dot = (ct * w3 - st * w1) / cf
+    return np.array([ct * w1 + st * w3, w2 - sf * psi_dot, psi_dot])
+
+
+def body_torque(xi, xi_dot, xi_ddot, inertia_diag) -> list[float]:
+    """Body torque (N m) that produces the Euler acceleration xi_ddot, free of external torque:
+    tau = I (Theta xi_ddot + Thetadot xi_dot) + omega x I omega, i.e. Theta^-T (J xi_ddot + C_r xi_dot)."""
+    a, b, c = inertia_diag
+    sf, cf = math.sin(xi[0]), math.cos(xi[0])
+    st, ct = math.sin(xi[1]), math.cos(xi[1])
+    dphi, dtheta, dpsi = xi_dot
+    ddphi, ddtheta, ddpsi = xi_ddot
+    w1, w2, w3 = ct * dphi - cf * st * dpsi, dtheta + sf * dpsi, st * dphi + cf * ct * dpsi
+    # omega_dot = Theta xi_ddot + Thetadot xi_dot
+    v1 = ct * ddphi - cf * st * ddpsi - st * dtheta * dphi + (sf * st * dphi - cf * ct * dtheta) * dpsi
+    v2 = ddtheta + sf * ddpsi + cf * dphi * dpsi
+    v3 = st * ddphi + cf * ct * ddpsi + ct * dtheta * dphi - (sf * ct * dphi + cf * st * dtheta) * dpsi
+    return [a * v1 + (c - b) * w2 * w3, b * v2 + (a - c) * w3 * w1, c * v3 + (b - a) * w1 * w2]
 
 
 # --- quaternions [w, x, y, z], body -> world -------------------------------------------------

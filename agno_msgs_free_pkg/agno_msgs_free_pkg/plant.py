@@ -6,6 +6,7 @@ body rate omega (rad/s). Integration: classical RK4 with ``substeps`` per call, 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,7 +20,6 @@ from .model import (
     euler_from_quaternion,
     quad_inertia,
     quaternion_from_euler,
-    quaternion_multiply,
     rotation_from_quaternion,
 )
 
@@ -64,7 +64,7 @@ class RigidBodyPlant:
     """Eq. 5: m p'' = R T e3 - m g e3 + f_ex ; I w' = tau - w x I w + M_body, M_body = R^T torque_world."""
 
     def __init__(self, params: VehicleParams = VehicleParams(), state: PlantState | None = None,
-                 substeps: int = 4) -> None:
+                 substeps: int = 2) -> None:
         if substeps < 1:
             raise ValueError(f"RigidBodyPlant: substeps must be >= 1, got {substeps}")
         self.params = params
@@ -75,31 +75,52 @@ class RigidBodyPlant:
         self.state = state if state is not None else PlantState.at_rest()
         self.time = 0.0
 
-    def derivative(self, x: np.ndarray, u: np.ndarray, wrench_world: np.ndarray) -> np.ndarray:
-        """d/dt of the flat state [p, v, q, omega] under total u = [T, tau_body] and the world wrench."""
-        q, omega = x[6:10], x[10:13]
-        rot = rotation_from_quaternion(q / np.linalg.norm(q))
-        accel = (u[0] * rot[:, 2] + wrench_world[:3]) / self.params.mass - self.params.g * E3
-        torque = u[1:] + rot.T @ wrench_world[3:] - np.cross(omega, self._inertia * omega)
-        q_dot = 0.5 * quaternion_multiply(q, np.concatenate([[0.0], omega]))
-        return np.concatenate([x[3:6], accel, q_dot, torque / self._inertia])
+    def derivative(self, x: list, u: list, wrench_world) -> list:
+        """d/dt of the flat state [p, v, q, omega] (13 floats) under total u = [T, tau_body] and the world
+        wrench [f, torque] (N, N m). Written in scalars: it runs 4 times per RK4 substep."""
+        m, g = self.params.mass, self.params.g
+        ia, ib, ic = self.params.inertia
+        qw, qx, qy, qz = x[6:10]
+        norm = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw, qx, qy, qz = qw * norm, qx * norm, qy * norm, qz * norm
+        p_, q_, r_ = x[10:13]
+        fx, fy, fz, mx, my, mz = wrench_world
+        thrust = u[0]
+        # Third column of R (body z in world) and R^T applied to the world torque.
+        zx, zy, zz = 2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)
+        r00, r01 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz)
+        r10, r11 = 2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz)
+        r20, r21 = 2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx)
+        bx = r00 * mx + r10 * my + r20 * mz
+        by = r01 * mx + r11 * my + r21 * mz
+        bz = zx * mx + zy * my + zz * mz
+        return [
+            x[3], x[4], x[5],
+            (thrust * zx + fx) / m, (thrust * zy + fy) / m, (thrust * zz + fz) / m - g,
+            0.5 * (-qx * p_ - qy * q_ - qz * r_), 0.5 * (qw * p_ + qy * r_ - qz * q_),
+            0.5 * (qw * q_ - qx * r_ + qz * p_), 0.5 * (qw * r_ + qx * q_ - qy * p_),
+            (u[1] + bx - (ic - ib) * q_ * r_) / ia,
+            (u[2] + by - (ia - ic) * r_ * p_) / ib,
+            (u[3] + bz - (ib - ia) * p_ * q_) / ic,
+        ]
 
     def step(self, u_q: np.ndarray, dt: float, human: HumanWrench = no_push) -> np.ndarray:
         """Advance by dt (s) under per-UAV commands u_q (eq. 7); returns the total [T, tau] produced after
         rotor saturation, which is what acted on the body."""
         u = self.allocator.total(self.limits.produced(u_q))
+        uf = u.tolist()
         h = dt / self.substeps
-        x, t = self.state.as_vector(), self.time
+        x, t = self.state.as_vector().tolist(), self.time
+        w_next = human(t).tolist()
         for _ in range(self.substeps):
-            w0, wh, w1 = human(t), human(t + h / 2), human(t + h)
-            k1 = self.derivative(x, u, w0)
-            k2 = self.derivative(x + h / 2 * k1, u, wh)
-            k3 = self.derivative(x + h / 2 * k2, u, wh)
-            k4 = self.derivative(x + h * k3, u, w1)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            x[6:10] /= np.linalg.norm(x[6:10])
+            w0, wh, w_next = w_next, human(t + h / 2).tolist(), human(t + h).tolist()
+            k1 = self.derivative(x, uf, w0)
+            k2 = self.derivative([a + h / 2 * b for a, b in zip(x, k1)], uf, wh)
+            k3 = self.derivative([a + h / 2 * b for a, b in zip(x, k2)], uf, wh)
+            k4 = self.derivative([a + h * b for a, b in zip(x, k3)], uf, w_next)
+            x = [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
             t += h
-        self.state = PlantState.from_vector(x)
+        self.state = PlantState.from_vector(np.array(x))
         self.time = t
         return u
 
@@ -113,16 +134,16 @@ class RigidBodyPlant:
         as rows [f_j, mu_j], given the current state and the commands u_q (saturated as in step)."""
         produced = self.limits.produced(u_q).reshape(2, 4)
         x = self.state.as_vector()
-        d = self.derivative(x, self.allocator.total(produced.reshape(8)), human(self.time))
+        d = self.derivative(x.tolist(), self.allocator.total(produced.reshape(8)).tolist(), human(self.time).tolist())
         rot = rotation_from_quaternion(self.state.quaternion)
-        omega, omega_dot = self.state.body_rate, d[10:13]
+        omega, omega_dot = self.state.body_rate, np.array(d[10:13])
         inertia_q, m_q, g = quad_inertia(self.params), self.params.quad_mass, self.params.g
         rows = []
         for (thrust, *tau), s in zip(produced, self.params.attachments):
             s = np.asarray(s)
             # Body-frame rigid-body acceleration of the attachment point, rotated to world.
             rel = np.cross(omega_dot, s) + np.cross(omega, np.cross(omega, s))
-            accel_q = d[3:6] + rot @ rel
+            accel_q = np.array(d[3:6]) + rot @ rel
             f_j = thrust * rot[:, 2] - m_q * g * E3 - m_q * accel_q
             mu_j = np.asarray(tau) - inertia_q * omega_dot - np.cross(omega, inertia_q * omega)
             rows.append(np.concatenate([f_j, mu_j]))

@@ -96,7 +96,8 @@ def _validate(t, position, truth, estimates, arrow_every, phases):
             raise ValueError(f"estimate {name!r} must have shape ({n}, {len(CHANNELS)}), got {value.shape}")
         est[str(name)] = np.where(np.isfinite(value), value, np.nan)  # inf would break autoscaling
     for phase in phases:
-        if len(phase) != 3 or not isinstance(phase[2], str) or not (np.isfinite(phase[0]) and np.isfinite(phase[1]) and phase[0] < phase[1]):
+        well_formed = len(phase) == 3 and isinstance(phase[2], str)
+        if not (well_formed and np.isfinite(phase[0]) and np.isfinite(phase[1]) and phase[0] < phase[1]):
             raise ValueError(f"each phase must be (start s, end s, label) with start < end, got {phase!r}")
     return t, position, truth, est
 

@@ -6,6 +6,7 @@ linearly interpolated: a level is two keyframes with the same values, a push ons
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,6 +89,8 @@ class Scenario:
         if not np.all(np.isfinite(table)) or np.any(np.diff(table[:, 0]) <= 0) or table[0, 0] != 0:
             raise ValueError(f"scenario {self.name!r}: keyframe times must start at 0 and increase; values finite")
         object.__setattr__(self, "_table", table)
+        object.__setattr__(self, "_times", table[:, 0].tolist())
+        object.__setattr__(self, "_rows", table[:, 1:].tolist())
 
     @property
     def duration(self) -> float:
@@ -95,11 +98,14 @@ class Scenario:
 
     def wrench(self, t: float) -> np.ndarray:
         """[f_x, f_y, f_z, 0, 0, m_z] at time t (s): world force (N) and world torque (N m)."""
-        table = self._table
-        out = np.zeros(6)
-        for i, col in enumerate((0, 1, 2, 5)):
-            out[col] = np.interp(t, table[:, 0], table[:, i + 1])
-        return out
+        times, rows = self._times, self._rows
+        i = bisect.bisect_right(times, t)
+        if i == 0 or i == len(times):
+            fx, fy, fz, mz = rows[0] if i == 0 else rows[-1]
+        else:
+            a = (t - times[i - 1]) / (times[i] - times[i - 1])
+            fx, fy, fz, mz = (lo + a * (hi - lo) for lo, hi in zip(rows[i - 1], rows[i]))
+        return np.array([fx, fy, fz, 0.0, 0.0, mz])
 
     def shortened(self, duration: float) -> Scenario:
         """The same profile cut at ``duration`` s (for quick tests)."""

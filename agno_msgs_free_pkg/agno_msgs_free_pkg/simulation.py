@@ -93,7 +93,7 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
             est[name][k] = estimator.update(t, eta_m, eta_dot_m, u)
             cost[name] += time.perf_counter() - start
         ref = filt.update(t, world_channels(est[driver][k], eta_m[3:]))
-        u_q = allocator.allocate_within(controller.update(t, eta_m, eta_dot_m, ref), plant.limits)
+        u_q = allocator.allocate_within(controller.update(t, eta_m, eta_dot_m, ref))
         for key, value in (("eta", eta), ("eta_dot", eta_dot), ("eta_meas", eta_m), ("eta_dot_meas", eta_dot_m),
                            ("u", u), ("reference", ref.eta), ("truth", truth),
                            ("truth_world", world_channels(truth, eta[3:]))):

@@ -3,9 +3,10 @@
 Continuous form (eq. 20 with B = K M^-1, eq. 38):  dT^/dt = B (M eta_dd + n - T^),
 n = C eta_d + G + A u. Acceleration-free (eqs. 22-26): T^ = delta + K eta_d with K = B M, so
 
-    T^_k = T^_{k-1} + K_{k-1} (eta_d_k - eta_d_{k-1}) + dt B_k (n_k - T^_k)        (erratum 8)
+    T^_k = T^_{k-1} + K_{k-1} (eta_d_k - eta_d_{k-1}) + dt B (n_k - T^_k)        (erratum 8)
 
-solved semi-implicitly, (1 + dt B_k) T^_k = ..., which is stable for any gain (erratum 10); the
+with B = kappa_{k-1} M_k^-1 (paper) or diag(w), solved semi-implicitly, (1 + dt B) T^_k = ..., which is
+stable for any gain (erratum 10); the
 explicit form uses T^_{k-1} on the right. The literal eq. 26 integrates delta alone, which adds the
 spurious (K_k - K_{k-1}) eta_d_k each step (a bias M kappa_dot eta_d / kappa in steady state).
 
@@ -28,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import VehicleParams, coriolis_matrix, euler_rate_matrix, gravity_vector, inertia_tensor, rotation_matrix
+from ..model import VehicleParams
 from .base import check_sample
 
 
@@ -63,70 +64,143 @@ class AgnoConfig:
 
 
 class AdaptiveGainObserver:
-    """AGNO; see the module docstring. Construct with :func:`make_estimator` or directly."""
+    """AGNO; see the module docstring. Construct with :func:`make_estimator` or directly.
+
+    The update is written out in scalars (J has J12 = 0, Theta^T is solved in closed form) because it
+    runs at every sample beside a flight stack; test_agno checks it against the model's matrix functions.
+    """
 
     def __init__(self, params: VehicleParams = VehicleParams(), dt: float = 0.01, config: AgnoConfig = AgnoConfig(),
                  name: str = "agno") -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be finite and > 0 s, got {dt}")
         self.params, self.dt, self.config, self.name = params, dt, config, name
-        self._inertia = np.asarray(params.inertia, dtype=float)
-        self._gravity = gravity_vector(params)
-        self._w = None if config.bandwidth is None else np.asarray(config.bandwidth)
-        self._wf = None if config.output_filter is None else np.asarray(config.output_filter)
+        self._w = None if config.bandwidth is None else tuple(config.bandwidth)
+        self._wf = None if config.output_filter is None else tuple(config.output_filter)
         self.reset()
 
     def reset(self) -> None:
         self._t: float | None = None
-        self._estimate = np.zeros(6)
-        self._filtered = np.zeros(6)
-        self._gain_prev = np.zeros((6, 6))
-        self._eta_dot_prev = np.zeros(6)
+        self._estimate = [0.0] * 6
+        self._filtered = [0.0] * 6
+        self._eta_dot_prev = [0.0] * 6
+        self._j_prev = (0.0,) * 5
+        self._kappa_prev = 0.0
         self._kappa = 0.0
         self._tau_c = math.inf
 
-    def _gains(self, inertia: np.ndarray, eta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(K, B) at this sample, with K = B M."""
-        j = inertia[3:, 3:]
+    def _apply_gain(self, kappa: float, j: tuple, v: list) -> list:
+        """K v with K = kappa 1 (paper) or K = diag(w) M(eta) (bandwidth); j = (J11, J13, J22, J23, J33)."""
         if self._w is None:
-            spectral = max(self.params.mass, float(np.linalg.eigvalsh(j)[-1]))
-            kappa = self.config.k0 + self.config.k1 * float(np.linalg.norm(eta_dot)) + self.config.k2 * spectral
-            self._kappa, self._tau_c = kappa, spectral / kappa
-            b = np.zeros((6, 6))
-            b[:3, :3] = np.eye(3) * (kappa / self.params.mass)
-            b[3:, 3:] = kappa * np.linalg.inv(j)
-            return kappa * np.eye(6), b
-        self._kappa, self._tau_c = float(np.max(self._w)), float(1.0 / np.min(self._w))
-        return self._w[:, None] * inertia, np.diag(self._w)
+            return [kappa * x for x in v]
+        m, w = self.params.mass, self._w
+        j11, j13, j22, j23, j33 = j
+        mv = (m * v[0], m * v[1], m * v[2], j11 * v[3] + j13 * v[5], j22 * v[4] + j23 * v[5],
+              j13 * v[3] + j23 * v[4] + j33 * v[5])
+        return [wi * x for wi, x in zip(w, mv)]
 
     def update(self, t: float, eta, eta_dot, u) -> np.ndarray:
         dt, eta, eta_dot, u = check_sample(self._t, t, eta, eta_dot, u)
-        xi, xi_dot = eta[3:], eta_dot[3:]
-        inertia = np.zeros((6, 6))
-        inertia[0, 0] = inertia[1, 1] = inertia[2, 2] = self.params.mass
-        inertia[3:, 3:] = inertia_tensor(xi, self._inertia)
-        gain, b = self._gains(inertia, eta_dot)
+        cfg, m = self.config, self.params.mass
+        a, b, c = self.params.inertia
+        _, _, _, phi, theta, psi = eta.tolist()
+        rates = eta_dot.tolist()
+        dphi, dtheta, dpsi = rates[3:]
+        thrust, tau1, tau2, tau3 = u.tolist()
+        sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+        # J = Theta^T I Theta (eq. 17 with the corrected Theta); J12 = 0.
+        j = (a * ct * ct + c * st * st, (c - a) * cf * st * ct, b, b * sf,
+             a * cf * cf * st * st + b * sf * sf + c * cf * cf * ct * ct)
+        if self._w is None:
+            kappa = cfg.k0 + cfg.k1 * math.sqrt(sum(x * x for x in rates)) + cfg.k2 * max(m, _max_eigenvalue(j))
+            self._kappa, self._tau_c = kappa, max(m, _max_eigenvalue(j)) / kappa
+        else:
+            kappa = 0.0
+            self._kappa, self._tau_c = max(self._w), 1.0 / min(self._w)
         if self._t is not None:
-            theta = euler_rate_matrix(xi)
-            n = self._gravity.copy()
-            n[:3] -= u[0] * rotation_matrix(xi)[:, 2]
-            n[3:] += coriolis_matrix(xi, xi_dot, self._inertia) @ xi_dot - theta.T @ u[1:]
-            k_step = self._gain_prev if self.config.kappa_rate_compensation else gain
-            rhs = self._estimate + k_step @ eta_dot - self._gain_prev @ self._eta_dot_prev
+            sp, cp = math.sin(psi), math.cos(psi)
+            # omega = Theta xi_dot; Thetadot xi_dot; h = I Thetadot xi_dot + omega x I omega - tau (body).
+            w1, w2, w3 = ct * dphi - cf * st * dpsi, dtheta + sf * dpsi, st * dphi + cf * ct * dpsi
+            d1 = -st * dtheta * dphi + (sf * st * dphi - cf * ct * dtheta) * dpsi
+            d2 = cf * dphi * dpsi
+            d3 = ct * dtheta * dphi - (sf * ct * dphi + cf * st * dtheta) * dpsi
+            h1 = a * d1 + (c - b) * w2 * w3 - tau1
+            h2 = b * d2 + (a - c) * w3 * w1 - tau2
+            h3 = c * d3 + (b - a) * w1 * w2 - tau3
+            # n = C eta_dot + G + A u (erratum 5/6): translational -R e3 T + m g e3, rotational Theta^T h.
+            n = (-thrust * (cp * st + sp * sf * ct), -thrust * (sp * st - cp * sf * ct),
+                 m * self.params.g - thrust * cf * ct,
+                 ct * h1 + st * h3, h2, -cf * st * h1 + sf * h2 + cf * ct * h3)
+            prev_gain = self._kappa_prev, self._j_prev
+            if cfg.kappa_rate_compensation:
+                # One gain, kappa_{k-1}, in both terms: a constant wrench is then a fixed point exactly.
+                step = self._apply_gain(*prev_gain, [x - y for x, y in zip(rates, self._eta_dot_prev)])
+                step_kappa = self._kappa_prev
+            else:
+                now = self._apply_gain(kappa, j, rates)
+                before = self._apply_gain(*prev_gain, self._eta_dot_prev)
+                step = [x - y for x, y in zip(now, before)]
+                step_kappa = kappa
+            rhs = [x + y for x, y in zip(self._estimate, step)]
+            self._estimate = self._observer_step(dt, step_kappa, j, rhs, n)
+            self._filtered = self._output_filter(dt, self._estimate)
+        self._t, self._kappa_prev, self._j_prev, self._eta_dot_prev = float(t), kappa, j, rates
+        g1, g2, g3 = self._filtered[3:]
+        # M_body = Theta^-T M_gen (erratum 7); det Theta = cos(phi).
+        g3p = g3 - sf * g2
+        return np.array([*self._filtered[:3], ct * g1 - st * g3p / cf, g2, st * g1 + ct * g3p / cf])
+
+    def _observer_step(self, dt: float, kappa: float, j: tuple, rhs: list, n: tuple) -> list:
+        """T^_k from rhs = T^_{k-1} + K_{k-1} (eta_dot_k - eta_dot_{k-1}) and n_k, with B = K M^-1."""
+        if self._w is not None:
             if self.config.semi_implicit:
-                self._estimate = np.linalg.solve(np.eye(6) + dt * b, rhs + dt * b @ n)
-            else:
-                self._estimate = rhs + dt * b @ (n - self._estimate)
-            if self._wf is None:
-                self._filtered = self._estimate
-            else:
-                alpha = np.where(self._wf > 0, -np.expm1(-self._wf * dt), 1.0)
-                self._filtered = self._filtered + alpha * (self._estimate - self._filtered)
-        self._t, self._gain_prev, self._eta_dot_prev = float(t), gain, eta_dot
-        out = self._filtered.copy()
-        out[3:] = np.linalg.solve(euler_rate_matrix(xi).T, out[3:])
-        return out
+                return [(r + dt * w * x) / (1.0 + dt * w) for r, w, x in zip(rhs, self._w, n)]
+            return [r + dt * w * (x - e) for r, w, x, e in zip(rhs, self._w, n, self._estimate)]
+        m = self.params.mass
+        j11, j13, j22, j23, j33 = j
+        if self.config.semi_implicit:
+            # (M + dt kappa 1) T^ = M rhs + dt kappa n, block by block.
+            s = dt * kappa
+            trans = [(m * r + s * x) / (m + s) for r, x in zip(rhs[:3], n[:3])]
+            r4, r5, r6 = rhs[3:]
+            mr = (j11 * r4 + j13 * r6 + s * n[3], j22 * r5 + j23 * r6 + s * n[4],
+                  j13 * r4 + j23 * r5 + j33 * r6 + s * n[5])
+            return trans + _solve_inertia((j11 + s, j13, j22 + s, j23, j33 + s), mr)
+        e = self._estimate
+        trans = [r + dt * kappa / m * (x - y) for r, x, y in zip(rhs[:3], n[:3], e[:3])]
+        rot = _solve_inertia(j, [x - y for x, y in zip(n[3:], e[3:])])
+        return trans + [r + dt * kappa * x for r, x in zip(rhs[3:], rot)]
+
+    def _output_filter(self, dt: float, estimate: list) -> list:
+        if self._wf is None:
+            return estimate
+        return [f + (-math.expm1(-w * dt) if w > 0 else 1.0) * (x - f)
+                for f, w, x in zip(self._filtered, self._wf, estimate)]
 
     def diagnostics(self) -> dict[str, float]:
         """kappa: scalar gain (or the largest bandwidth, rad/s); tau_c: convergence time constant (s, eq. 34)."""
         return {"kappa": self._kappa, "tau_c": self._tau_c}
+
+
+def _solve_inertia(j: tuple, v) -> list:
+    """x with [[j11, 0, j13], [0, j22, j23], [j13, j23, j33]] x = v (block elimination of the zero)."""
+    j11, j13, j22, j23, j33 = j
+    v1, v2, v3 = v
+    x3 = (v3 - j13 * v1 / j11 - j23 * v2 / j22) / (j33 - j13 * j13 / j11 - j23 * j23 / j22)
+    return [(v1 - j13 * x3) / j11, (v2 - j23 * x3) / j22, x3]
+
+
+def _max_eigenvalue(j: tuple) -> float:
+    """Largest eigenvalue of the symmetric J (closed form for 3x3 symmetric matrices)."""
+    j11, j13, j22, j23, j33 = j
+    q = (j11 + j22 + j33) / 3
+    p1 = j13 * j13 + j23 * j23
+    p2 = (j11 - q) ** 2 + (j22 - q) ** 2 + (j33 - q) ** 2 + 2 * p1
+    if p2 <= 1e-30:
+        return q
+    p = math.sqrt(p2 / 6)
+    b11, b22, b33 = (j11 - q) / p, (j22 - q) / p, (j33 - q) / p
+    b13, b23 = j13 / p, j23 / p
+    det = b11 * (b22 * b33 - b23 * b23) - b13 * (b13 * b22)
+    r = max(-1.0, min(1.0, det / 2))
+    return q + 2 * p * math.cos(math.acos(r) / 3)

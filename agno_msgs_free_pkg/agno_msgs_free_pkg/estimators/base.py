@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -40,7 +41,8 @@ def check_sample(t_prev: float | None, t: float, eta, eta_dot, u) -> tuple[float
     u = np.asarray(u, dtype=float)
     if eta.shape != (6,) or eta_dot.shape != (6,) or u.shape != (4,):
         raise ValueError(f"expected eta (6,), eta_dot (6,), u (4,); got {eta.shape}, {eta_dot.shape}, {u.shape}")
-    if not (np.isfinite(t) and np.all(np.isfinite(eta)) and np.all(np.isfinite(eta_dot)) and np.all(np.isfinite(u))):
+    # A sum is finite only if every term is (nan and inf propagate); cheaper than three isfinite calls.
+    if not math.isfinite(float(t) + sum(eta.tolist()) + sum(eta_dot.tolist()) + sum(u.tolist())):
         raise ValueError("non-finite input sample")
     if t_prev is None:
         return 0.0, eta, eta_dot, u

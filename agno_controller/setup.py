@@ -1,0 +1,34 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "agno_controller"
+
+data_files = [
+    ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+    ("share/" + package_name, ["package.xml"]),
+]
+config_files = sorted(glob("config/*.yaml"))
+if config_files:
+    data_files.append(("share/" + package_name + "/config", config_files))
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    # An explicit root package_dir makes setuptools' editable install a static .pth entry for this
+    # directory instead of a meta-path finder, which would be shadowed by the same-named
+    # namespace directory when Python runs from the repo root (`python -m pytest`).
+    package_dir={"": "."},
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=data_files,
+    install_requires=[],
+    zip_safe=True,
+    maintainer="agno maintainers",
+    maintainer_email="agno@example.com",
+    description="ROS 2 (rclpy) nodes for the agno admittance filter and flight controller.",
+    license="Apache-2.0",
+    python_requires=">=3.11",
+    entry_points={
+        "console_scripts": [],
+    },
+)

@@ -1,0 +1,311 @@
+"""Extended Kalman filter for the generalized external wrench (paper eq. 18, corrected by ERRATA 1-7).
+
+State (18)
+    x = [eta (6), eta_dot (6), w (6)]; w = [f_ex (world, N), Theta^T M_body (N m)] is the generalized
+    wrench of eq. 18 (erratum 7), modelled as a random walk.
+
+Model
+    M(eta) eta_dd + C(eta, eta_dot) eta_dot + G + A(eta) u = w, so eta_dd = M^-1 (w - C eta_dot - G - A u):
+    v_dot = (f_ex + T R e3) / m - g e3 and xi_dd = J^-1 (w[3:] - C_r xi_dot + Theta^T tau).
+
+Discretization
+    With the measured dt of each step and u held over (t_prev, t], the second-order Taylor step
+    x+ = x + dt f + dt^2/2 F f and Phi = 1 + dt F + dt^2/2 F^2, F = df/dx. Its velocity prediction
+    integrates the acceleration to O(dt^3) locally, so a turning thrust does not bias w by the half-step
+    lag (O(dt)) that explicit Euler has. Phi omits the dt^2/2 (dF/dx) f term, which the covariance does
+    not need.
+
+Analytic Jacobian (no finite differences)
+    d(eta_dd)/d(eta): through xi only (R e3, Theta, J, C; psi enters only R e3), using the first and second
+    partials of Theta. d(eta_dd)/d(eta_dot): the Coriolis term. d(eta_dd)/dw = M^-1, with
+    J^-1 = Theta^-1 I^-1 Theta^-T from the closed-form Theta^-1 (det Theta = cos phi).
+
+Noise (defaults in :class:`EkfConfig`)
+    Q = diag(q_eta, q_eta_dot, q_wrench) dt: continuous white-noise spectral densities times dt.
+    * q_eta = 1e-6 (m^2/s, rad^2/s): slack only, since d(eta)/dt = eta_dot is exact.
+    * q_eta_dot = 1e-4 (m^2/s^3, rad^2/s^3): acceleration the filter may leave out of w.
+    * q_wrench = (50, 50, 50 N^2/s, 5, 5, 5 (N m)^2/s): the wrench random walk, the tuning knob;
+      larger tracks faster and passes more noise.
+    R = diag(r_eta, r_eta_dot): variances of the measurements, by default the motion-capture model of
+    ERRATA: (3 mm)^2, (3 mrad)^2, (0.02 m/s)^2, (0.01 rad/s)^2.
+    P0 = diag(r_eta, r_eta_dot, p0_wrench): the first sample sets eta, eta_dot; w starts at 0 with
+    p0_wrench = (100 N^2, 10 (N m)^2).
+
+Update
+    H = [1_12 0] measures eta and eta_dot, so S = P[:12, :12] + R and K = P[:, :12] S^-1. Joseph form
+    P = (1 - K H) P (1 - K H)^T + K R K^T keeps P positive semi-definite under rounding; P is then
+    symmetrized. Angle innovations are wrapped to (-pi, pi] (measured yaw jumps by 2 pi), and so are
+    the estimated angles.
+
+Output: [w[:3], Theta^-T w[3:]] = [f_ex world (N), M_body (N m)] at the estimated attitude.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg.lapack import dposv
+
+from ..model import VehicleParams
+from .base import check_sample
+
+Variances = float | tuple[float, ...]
+
+
+def _six_variances(name: str, value: Variances) -> tuple[float, ...]:
+    """A scalar (for all six channels) or six values, each finite and > 0."""
+    reason = f"EkfConfig: {name} must be one or 6 finite variances > 0, got {value!r}"
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(reason) from None
+    if arr.ndim == 0:
+        arr = np.full(6, arr)
+    if arr.shape != (6,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(reason)
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class EkfConfig:
+    """Noise settings (see the module docstring for units). Each field takes a scalar or 6 values and is
+    stored as a 6-tuple: q_* are spectral densities, r_* and p0_wrench variances."""
+
+    q_eta: Variances = 1e-6
+    q_eta_dot: Variances = 1e-4
+    q_wrench: Variances = (50.0, 50.0, 50.0, 5.0, 5.0, 5.0)
+    r_eta: Variances = (0.003**2,) * 3 + (0.003**2,) * 3
+    r_eta_dot: Variances = (0.02**2,) * 3 + (0.01**2,) * 3
+    p0_wrench: Variances = (100.0, 100.0, 100.0, 10.0, 10.0, 10.0)
+
+    def __post_init__(self) -> None:
+        for name in ("q_eta", "q_eta_dot", "q_wrench", "r_eta", "r_eta_dot", "p0_wrench"):
+            object.__setattr__(self, name, _six_variances(name, getattr(self, name)))
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Angle(s) wrapped to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+
+
+def _wrap(a: float) -> float:
+    """:func:`wrap_angle` of one float (same arithmetic, no numpy call)."""
+    return math.pi - (math.pi - a) % (2 * math.pi)
+
+
+def euler_rate_matrix_second_partials(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(d2Theta/dphi2, d2Theta/dphi dtheta, d2Theta/dtheta2); Theta does not depend on psi."""
+    sf, cf = math.sin(xi[0]), math.cos(xi[0])
+    st, ct = math.sin(xi[1]), math.cos(xi[1])
+    d_phi_phi = np.array([[0.0, 0.0, cf * st], [0.0, 0.0, -sf], [0.0, 0.0, -cf * ct]])
+    d_phi_theta = np.array([[0.0, 0.0, sf * ct], [0.0, 0.0, 0.0], [0.0, 0.0, sf * st]])
+    d_theta_theta = np.array([[-ct, 0.0, cf * st], [0.0, 0.0, 0.0], [-st, 0.0, -cf * ct]])
+    return d_phi_phi, d_phi_theta, d_theta_theta
+
+
+def _theta_inv(ct: float, st: float, cf: float, tf: float, v1: float, v2: float, v3: float) -> tuple:
+    """Theta^-1 v (det Theta = cos phi; tf = tan phi)."""
+    return ct * v1 + st * v3, v2 + tf * (st * v1 - ct * v3), (ct * v3 - st * v1) / cf
+
+
+def _theta_inv_t(ct: float, st: float, cf: float, tf: float, v1: float, v2: float, v3: float) -> tuple:
+    """Theta^-T v: the body torque of a generalized torque v."""
+    return ct * v1 + st * (tf * v2 - v3 / cf), v2, st * v1 + ct * (v3 / cf - tf * v2)
+
+
+# Sparsity of d(eta_dd)/dx (6, 18) apart from its constant 1/m entries: translational rows depend on
+# xi, rotational rows on (phi, theta) (not psi), xi_dot and w[3:]; _acceleration_terms lists the values
+# in this order.
+_JAC_ROWS = np.repeat(np.arange(6), [3, 3, 3, 8, 8, 8])
+_JAC_COLS = np.array([3, 4, 5] * 3 + [3, 4, 9, 10, 11, 15, 16, 17] * 3)
+# F = df/dx with its constant entries (d eta/dt = eta_dot, d v_dot/d f_ex = 1/m added per params).
+_F_TEMPLATE = np.zeros((18, 18))
+_F_TEMPLATE[range(6), range(6, 12)] = 1.0
+_F_INDEX = (_JAC_ROWS + 6) * 18 + _JAC_COLS
+
+
+def _acceleration_terms(x: list, u: list, params: VehicleParams) -> tuple[list, list]:
+    """Scalar core of :func:`acceleration_jacobian` on lists x (18) and u (4): (eta_dd (6), the 33
+    state-dependent entries of d(eta_dd)/dx in the _JAC_ROWS/_JAC_COLS order)."""
+    m = params.mass
+    a, b, c = params.inertia
+    _, _, _, phi, theta, psi, _, _, _, r1, r2, r3, f1, f2, f3, n1, n2, n3 = x
+    thrust, tau1, tau2, tau3 = u
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    sp, cp = math.sin(psi), math.cos(psi)
+    tf = sf / cf
+
+    # v_dot = (f_ex + T R e3) / m - g e3 and its partials d(R e3)/d(phi, theta, psi) T / m.
+    k = thrust / m
+    acc = [(f1 + thrust * (cp * st + sp * sf * ct)) / m, (f2 + thrust * (sp * st - cp * sf * ct)) / m,
+           (f3 + thrust * (cf * ct)) / m - params.g]
+    values = [k * (sp * cf * ct), k * (cp * ct - sp * sf * st), k * (cp * sf * ct - sp * st),
+              k * (-cp * cf * ct), k * (sp * ct + cp * sf * st), k * (cp * st + sp * sf * ct),
+              k * (-sf * ct), k * (-cf * st), 0.0]
+
+    # Body rates omega = Theta xi_dot, Thetadot xi_dot, and b = I Thetadot xi_dot + omega x I omega (body, N m).
+    w1, w2, w3 = ct * r1 - cf * st * r3, r2 + sf * r3, st * r1 + cf * ct * r3
+    d1 = -st * r1 * r2 + (sf * st * r1 - cf * ct * r2) * r3
+    d2 = cf * r1 * r3
+    d3 = ct * r1 * r2 - (sf * ct * r1 + cf * st * r2) * r3
+    b1, b2, b3 = a * d1 + (c - b) * w2 * w3, b * d2 + (a - c) * w3 * w1, c * d3 + (b - a) * w1 * w2
+    # I (Theta xi_dd + Thetadot xi_dot) + omega x I omega = tau + m_body, m_body = Theta^-T w[3:].
+    g1, g2, g3 = _theta_inv_t(ct, st, cf, tf, n1, n2, n3)
+    q1, q2, q3 = _theta_inv(ct, st, cf, tf, (g1 - b1 + tau1) / a, (g2 - b2 + tau2) / b, (g3 - b3 + tau3) / c)
+    acc += (q1, q2, q3)
+
+    def gyro(v1: float, v2: float, v3: float) -> tuple:
+        """d(omega x I omega)/d(omega) v."""
+        return (c - b) * (w2 * v3 + w3 * v2), (a - c) * (w3 * v1 + w1 * v3), (b - a) * (w1 * v2 + w2 * v1)
+
+    def column(u1: float, u2: float, u3: float) -> tuple:
+        """d(xi_dd) = -J^-1 Theta^T u = -Theta^-1 I^-1 u for a body-torque perturbation u."""
+        return _theta_inv(ct, st, cf, tf, -u1 / a, -u2 / b, -u3 / c)
+
+    # d/d(xi_k): J d(xi_dd) = -dTheta_k^T m_body - Theta^T (db/dxi_k + I dTheta_k xi_dd).
+    e3 = sf * st * g1 + cf * g2 - sf * ct * g3  # (dTheta/dphi^T m_body)[2]; its other entries vanish
+    o1, o2, o3 = gyro(sf * st * r3, cf * r3, -sf * ct * r3)  # omega_phi = dTheta/dphi xi_dot
+    col_phi = column(-st * e3 / cf + a * ((cf * st * r1 + sf * ct * r2) * r3 + sf * st * q3) + o1,
+                     b * (cf * q3 - sf * r1 * r3) + o2,
+                     ct * e3 / cf + c * ((sf * st * r2 - cf * ct * r1) * r3 - sf * ct * q3) + o3)
+    h1, _, h3 = _theta_inv_t(ct, st, cf, tf, ct * g3 - st * g1, 0.0, -cf * (ct * g1 + st * g3))
+    om1, om3 = -st * r1 - cf * ct * r3, ct * r1 - cf * st * r3  # omega_theta (its 2nd entry is 0)
+    o1, o2, o3 = gyro(om1, 0.0, om3)
+    col_theta = column(h1 + a * (-ct * r1 * r2 + (sf * ct * r1 + cf * st * r2) * r3 - st * q1 - cf * ct * q3) + o1,
+                       o2,
+                       h3 + c * (-st * r1 * r2 + (sf * st * r1 - cf * ct * r2) * r3 + ct * q1 - cf * st * q3) + o3)
+    # d/d(xi_dot_j): db/dxi_dot_j = I d(Thetadot xi_dot)/dxi_dot_j + gyro(Theta e_j).
+    o1, o2, o3 = gyro(ct, 0.0, st)
+    col_r1 = column(a * (sf * st * r3 - st * r2) + o1, b * (cf * r3) + o2, c * (ct * r2 - sf * ct * r3) + o3)
+    o1, o2, o3 = gyro(0.0, 1.0, 0.0)
+    col_r2 = column(a * om1 + o1, o2, c * om3 + o3)
+    o1, o2, o3 = gyro(-cf * st, sf, cf * ct)
+    col_r3 = column(a * (sf * st * r1 - cf * ct * r2) + o1, b * (cf * r1) + o2,
+                    -c * (sf * ct * r1 + cf * st * r2) + o3)
+    # J^-1 = Theta^-1 I^-1 Theta^-T (symmetric).
+    ia, ib, ic = 1.0 / a, 1.0 / b, 1.0 / c
+    j11 = ct * ct * ia + st * st * ic
+    j12 = tf * st * ct * (ia - ic)
+    j13 = st * ct * (ic - ia) / cf
+    j22 = tf * tf * (st * st * ia + ct * ct * ic) + ib
+    j23 = -tf * (st * st * ia + ct * ct * ic) / cf
+    j33 = (st * st * ia + ct * ct * ic) / (cf * cf)
+    for i, j_row in enumerate(((j11, j12, j13), (j12, j22, j23), (j13, j23, j33))):
+        values += (col_phi[i], col_theta[i], col_r1[i], col_r2[i], col_r3[i], *j_row)
+    return acc, values
+
+
+def acceleration_jacobian(x: np.ndarray, u: np.ndarray, params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+    """eta_dd = M^-1 (w - C eta_dot - G - A u) at the filter state x (18,) and input u (4,), and its
+    analytic Jacobian d(eta_dd)/dx (6, 18)."""
+    acc, values = _acceleration_terms(x.tolist(), u.tolist(), params)
+    jac = np.zeros((6, 18))
+    jac[_JAC_ROWS, _JAC_COLS] = values
+    jac[range(3), range(12, 15)] = 1.0 / params.mass
+    return np.array(acc), jac
+
+
+def _taylor(x: list, u: list, dt: float, params: VehicleParams) -> tuple[list, np.ndarray]:
+    """:func:`taylor_step` on lists: (x+ (18), Phi (18, 18))."""
+    acc, values = _acceleration_terms(x, u, params)
+    r1, r2, r3 = x[9:12]
+    a4, a5, a6 = acc[3:]
+    v = values
+    # F f in the velocity rows (w is constant): d(eta_dd)/d(eta) eta_dot + d(eta_dd)/d(eta_dot) eta_dd.
+    jerk = [v[0] * r1 + v[1] * r2 + v[2] * r3, v[3] * r1 + v[4] * r2 + v[5] * r3, v[6] * r1 + v[7] * r2 + v[8] * r3]
+    jerk += (v[i] * r1 + v[i + 1] * r2 + v[i + 2] * a4 + v[i + 3] * a5 + v[i + 4] * a6 for i in (9, 17, 25))
+    half = 0.5 * dt * dt
+    x_next = [p + (dt * q + half * w) for p, q, w in zip(x[:6], x[6:12], acc)]
+    x_next += [q + (dt * w + half * j) for q, w, j in zip(x[6:12], acc, jerk)]
+    x_next += x[12:]
+    f_jac = _F_TEMPLATE.copy()
+    f_jac.put(_F_INDEX, values)
+    f_jac[6, 12] = f_jac[7, 13] = f_jac[8, 14] = 1.0 / params.mass
+    phi = f_jac @ f_jac
+    phi *= half
+    f_jac *= dt
+    phi += f_jac
+    phi.flat[::19] += 1.0
+    return x_next, phi
+
+
+def taylor_step(x: np.ndarray, u: np.ndarray, dt: float, params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+    """(x+, Phi): the second-order Taylor step of the module docstring over dt with u held."""
+    x_next, phi = _taylor(x.tolist(), u.tolist(), dt, params)
+    return np.array(x_next), phi
+
+
+class ExtendedKalmanFilter:
+    """EKF on [eta, eta_dot, w]; see the module docstring. Construct with :func:`make_estimator` or directly.
+
+    dt is the nominal sample period (validated for the interface); every step uses the measured dt.
+    """
+
+    def __init__(self, params: VehicleParams = VehicleParams(), dt: float = 0.01,
+                 config: EkfConfig = EkfConfig()) -> None:
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be finite and > 0 s, got {dt}")
+        self.params, self.dt, self.config, self.name = params, dt, config, "ekf"
+        self._q = np.array(config.q_eta + config.q_eta_dot + config.q_wrench)
+        self._r = np.array(config.r_eta + config.r_eta_dot)
+        self._r_matrix = np.diag(self._r)
+        self._p0 = np.diag(np.concatenate([self._r, config.p0_wrench]))
+        self.reset()
+
+    def reset(self) -> None:
+        self._t: float | None = None
+        self._x = np.zeros(18)
+        self._p = self._p0.copy()
+        self._nis = math.nan
+
+    def update(self, t: float, eta, eta_dot, u) -> np.ndarray:
+        dt, eta, eta_dot, u = check_sample(self._t, t, eta, eta_dot, u)
+        first = self._t is None
+        self._t = float(t)
+        if first:
+            self._x[:6], self._x[6:12] = eta, eta_dot
+            return np.zeros(6)
+        x, phi = _taylor(self._x.tolist(), u.tolist(), dt, self.params)
+        p = phi @ self._p @ phi.T
+        p.flat[::19] += self._q * dt
+        x = self._correct(x, p, eta.tolist() + eta_dot.tolist())
+        self._x = np.array(x)
+        phi_, theta = x[3], x[4]
+        cf = math.cos(phi_)
+        m_body = _theta_inv_t(math.cos(theta), math.sin(theta), cf, math.sin(phi_) / cf, *x[15:])
+        return np.array(x[12:15] + list(m_body))
+
+    def _correct(self, x: list, p: np.ndarray, z: list) -> list:
+        """Measurement update of the predicted x (18), P with z = [eta, eta_dot]; sets P and nis, returns x."""
+        rhs = np.empty((12, 19), order="F")  # LAPACK's layout, so dposv does not copy it
+        rhs[:, :18] = p[:12]
+        innovation = [zi - xi for zi, xi in zip(z, x)]
+        innovation[3:6] = [_wrap(a) for a in innovation[3:6]]
+        rhs[:, 18] = innovation
+        s = p[:12, :12] + self._r_matrix
+        # One Cholesky solve gives K^T = S^-1 P[:12, :] (S, P symmetric) and S^-1 y.
+        _, sol, info = dposv(s, rhs)
+        if info:  # S not numerically positive definite: fall back to LU
+            sol = np.linalg.solve(s, rhs)
+        gain_t = sol[:, :18]
+        # rhs^T S^-1 y = [K y, y^T S^-1 y].
+        *dx, self._nis = (rhs.T @ sol[:, 18]).tolist()
+        x = [xi + d for xi, d in zip(x, dx)]
+        x[3:6] = [_wrap(a) for a in x[3:6]]
+        # Joseph form regrouped: with A = (1 - K H) P, P+ = A (1 - K H)^T + K R K^T = A + (K R - A H^T) K^T.
+        a = p - gain_t.T @ rhs[:, :18]
+        kr = gain_t.T * self._r
+        kr -= a[:, :12]
+        a += kr @ gain_t
+        a += a.T
+        a *= 0.5
+        self._p = a
+        return x
+
+    def diagnostics(self) -> dict[str, float]:
+        """trace_p_wrench: trace of the wrench covariance (mixed N^2 and (N m)^2); nis: normalized innovation
+        squared of the last update (chi^2 with 12 dof when consistent; nan before the first update)."""
+        return {"trace_p_wrench": float(np.trace(self._p[12:, 12:])), "nis": self._nis}
