@@ -183,6 +183,7 @@ def test_E1_quaternions_agree_with_scipy(xi):
     assert min(np.abs(q - q_ref).max(), np.abs(q + q_ref).max()) < 1e-12
     np.testing.assert_allclose(rotation_from_quaternion(q_ref), rot.as_matrix(), atol=1e-12)
     np.testing.assert_allclose(euler_from_quaternion(q_ref), xi, atol=1e-9)
+    np.testing.assert_allclose(euler_from_quaternion(-q_ref), xi, atol=1e-9)  # q and -q: same attitude
     psi, phi, theta = rot.as_euler("ZXY")
     np.testing.assert_allclose(euler_from_quaternion(q_ref), [phi, theta, psi], atol=1e-9)
 
@@ -492,6 +493,8 @@ def test_generalized_inertia_block_structure(xi, position):
     np.testing.assert_allclose(m[3:, :3], 0.0, atol=0)
     np.testing.assert_allclose(m[3:, 3:], j_eq17(xi), atol=1e-12)
     assert np.linalg.eigvalsh(m).min() > 0
+    # Erratum 9: lambda_max(J) <= Izz = 3.277 < m, so the spectral norm of M is m = 3.9 at every attitude.
+    assert np.linalg.norm(m, 2) == pytest.approx(MASS, abs=1e-12)
 
 
 @FAST

@@ -64,63 +64,59 @@ class AdmittanceFilter:
 
     def __init__(self, config: AdmittanceConfig = AdmittanceConfig(), start: np.ndarray | None = None) -> None:
         self.config = config
-        self._m = _vector4("mass", config.mass, False)
-        self._b = _vector4("damping", config.damping, True)
-        self._k = _vector4("stiffness", config.stiffness, True)
-        self._v_max = _vector4("velocity_limit", config.velocity_limit, False)
-        self._a_max = _vector4("acceleration_limit", config.acceleration_limit, False)
-        self._box = np.asarray(config.workspace, dtype=float)
+        self._m, self._b, self._k, self._v_max, self._a_max = (
+            tuple(_vector4(name, getattr(config, name), allow_zero).tolist()) for name, allow_zero in
+            (("mass", False), ("damping", True), ("stiffness", True), ("velocity_limit", False),
+             ("acceleration_limit", False)))
+        self._box = tuple(float(v) for v in config.workspace)
         self.reset(np.zeros(6) if start is None else start)
 
     def reset(self, start: np.ndarray) -> None:
         """Start at rest at the pose ``start`` (eta, 6)."""
-        self._start = np.asarray(start, dtype=float)[list(CHANNELS)].copy()
-        self._pos = self._start.copy()
-        self._vel = np.zeros(4)
-        self._acc = np.zeros(4)
+        self._start = np.asarray(start, dtype=float)[list(CHANNELS)].tolist()
+        self._pos = list(self._start)
+        self._vel = [0.0] * 4
+        self._acc = [0.0] * 4
         self._t: float | None = None
 
-    def update(self, t: float, wrench: np.ndarray, desired: Reference | None = None, hold: bool = False) -> Reference:
+    def update(self, t: float, wrench, desired: Reference | None = None, hold: bool = False) -> Reference:
         """Advance to time t (s) with the estimate wrench = [f_x, f_y, f_z, m_z] (world, N, N m).
 
         desired: eta_d trajectory (default: hold the start pose). hold: ignore the wrench and brake to rest.
         Non-finite wrench entries are treated as hold.
         """
-        wrench = np.asarray(wrench, dtype=float)
-        hold = hold or wrench.shape != (4,) or not np.all(np.isfinite(wrench))
+        wrench = np.asarray(wrench, dtype=float).reshape(-1).tolist()
+        hold = hold or len(wrench) != 4 or not math.isfinite(sum(wrench))
         dt = 0.0 if self._t is None else t - self._t
         if self._t is not None and dt <= 0:
             raise ValueError(f"AdmittanceFilter: time must increase, got t={t} after {self._t}")
         self._t = t
         d_pos, d_vel, d_acc = self._desired(desired)
-        err_p, err_v = self._pos - d_pos, self._vel - d_vel
-        if hold:
-            acc = -np.sign(err_v) * np.minimum(self._a_max, np.abs(err_v) / dt) if dt > 0 else np.zeros(4)
-        else:
-            acc = (wrench - self._b * err_v - self._k * err_p) / self._m
-        acc = np.clip(acc, -self._a_max, self._a_max)
-        if dt > 0:
-            # Semi-implicit Euler: velocity first, then position with the new velocity.
-            err_v = np.clip(err_v + dt * acc, -self._v_max, self._v_max)
-            acc = (err_v - (self._vel - d_vel)) / dt
-            self._vel = d_vel + err_v
-            self._pos = self._pos + dt * self._vel
-            self._clip_workspace()
-        self._acc = d_acc + acc
+        for i in range(4):
+            err_v = self._vel[i] - d_vel[i]
+            if hold:
+                # Brake at the acceleration limit, landing exactly on rest.
+                acc = -math.copysign(min(self._a_max[i], abs(err_v) / dt), err_v) if dt > 0 else 0.0
+            else:
+                acc = (wrench[i] - self._b[i] * err_v - self._k[i] * (self._pos[i] - d_pos[i])) / self._m[i]
+            acc = min(max(acc, -self._a_max[i]), self._a_max[i])
+            if dt > 0:
+                # Semi-implicit Euler: velocity first, then position with the new velocity.
+                new_err_v = min(max(err_v + dt * acc, -self._v_max[i]), self._v_max[i])
+                acc = (new_err_v - err_v) / dt
+                self._vel[i] = d_vel[i] + new_err_v
+                self._pos[i] += dt * self._vel[i]
+                if i < 3 and abs(self._pos[i] - self._start[i]) > self._box[i]:
+                    self._pos[i] = self._start[i] + math.copysign(self._box[i], self._pos[i] - self._start[i])
+                    self._vel[i] = 0.0
+            self._acc[i] = d_acc[i] + acc
         return self.reference()
-
-    def _clip_workspace(self) -> None:
-        low, high = self._start[:3] - self._box, self._start[:3] + self._box
-        for i in range(3):
-            if self._pos[i] < low[i] or self._pos[i] > high[i]:
-                self._pos[i] = min(max(self._pos[i], low[i]), high[i])
-                self._vel[i] = 0.0
 
     def _desired(self, desired: Reference | None):
         if desired is None:
-            return self._start, np.zeros(4), np.zeros(4)
+            return self._start, (0.0,) * 4, (0.0,) * 4
         idx = list(CHANNELS)
-        return desired.eta[idx], desired.eta_dot[idx], desired.eta_ddot[idx]
+        return desired.eta[idx].tolist(), desired.eta_dot[idx].tolist(), desired.eta_ddot[idx].tolist()
 
     def reference(self) -> Reference:
         eta, eta_dot, eta_ddot = np.zeros(6), np.zeros(6), np.zeros(6)

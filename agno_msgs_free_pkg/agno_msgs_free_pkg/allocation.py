@@ -49,7 +49,8 @@ class RotorLimits:
         return self.params.max_thrust_per_uav / 4
 
     def rotor_forces(self, u_q: np.ndarray) -> np.ndarray:
-        """Saturated rotor forces F (2x4, N) that realize the per-UAV commands as closely as the limits allow."""
+        """Rotor forces F (2x4, N) for the per-UAV commands, each clipped to its range (per-rotor clipping, as
+        real ESCs do: a saturated command changes the other axes too; see ControlAllocator.allocate_within)."""
         forces = (self.mixer_inverse @ np.reshape(u_q, (2, 4)).T).T
         return np.clip(forces, 0.0, self.max_rotor_thrust)
 

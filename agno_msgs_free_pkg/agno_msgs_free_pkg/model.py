@@ -276,6 +276,11 @@ def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
     ])
 
 
-def euler_from_quaternion(q: np.ndarray) -> np.ndarray:
-    """ZXY Euler angles of a unit quaternion."""
-    return euler_from_rotation(rotation_from_quaternion(q))
+def euler_from_quaternion(q) -> np.ndarray:
+    """ZXY Euler angles of a unit quaternion (the entries of R that :func:`euler_from_rotation` reads)."""
+    w, x, y, z = q
+    r21 = 2 * (y * z + w * x)
+    phi = math.asin(max(-1.0, min(1.0, r21)))
+    theta = math.atan2(-2 * (x * z - w * y), 1 - 2 * (x * x + y * y))
+    psi = math.atan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z))
+    return np.array([phi, theta, psi])

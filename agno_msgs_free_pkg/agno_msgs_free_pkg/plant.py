@@ -52,12 +52,12 @@ class PlantState:
 
     def eta(self) -> np.ndarray:
         """[x, y, z, phi, theta, psi] (world ENU, ZXY Euler)."""
-        return np.concatenate([self.position, euler_from_quaternion(self.quaternion)])
+        return np.concatenate([self.position, euler_from_quaternion(self.quaternion.tolist())])
 
     def eta_dot(self) -> np.ndarray:
         """[v_world, Euler rates] (m/s, rad/s)."""
-        xi = euler_from_quaternion(self.quaternion)
-        return np.concatenate([self.velocity, body_rates_to_euler_rates(xi, self.body_rate)])
+        xi = euler_from_quaternion(self.quaternion.tolist())
+        return np.concatenate([self.velocity, body_rates_to_euler_rates(xi, self.body_rate.tolist())])
 
 
 class RigidBodyPlant:

@@ -18,7 +18,8 @@ Discretization
 Analytic Jacobian (no finite differences)
     d(eta_dd)/d(eta): through xi only (R e3, Theta, J, C; psi enters only R e3), using the first and second
     partials of Theta. d(eta_dd)/d(eta_dot): the Coriolis term. d(eta_dd)/dw = M^-1, with
-    J^-1 = Theta^-1 I^-1 Theta^-T from the closed-form Theta^-1 (det Theta = cos phi).
+    J^-1 = Theta^-1 I^-1 Theta^-T from the closed-form Theta^-1 (det Theta = cos phi). Only 33 entries
+    depend on the state (rows of F: 3 + 3 + 3 + 8 + 8 + 8).
 
 Noise (defaults in :class:`EkfConfig`)
     Q = diag(q_eta, q_eta_dot, q_wrench) dt: continuous white-noise spectral densities times dt.
@@ -32,12 +33,19 @@ Noise (defaults in :class:`EkfConfig`)
     p0_wrench = (100 N^2, 10 (N m)^2).
 
 Update
-    H = [1_12 0] measures eta and eta_dot, so S = P[:12, :12] + R and K = P[:, :12] S^-1. Joseph form
-    P = (1 - K H) P (1 - K H)^T + K R K^T keeps P positive semi-definite under rounding; P is then
-    symmetrized. Angle innovations are wrapped to (-pi, pi] (measured yaw jumps by 2 pi), and so are
-    the estimated angles.
+    H = [1_12 0] measures eta and eta_dot, so S = P[:12, :12] + R and K = P[:, :12] S^-1 (Cholesky
+    solve; LU if S is not numerically positive definite). Joseph form
+    P = (1 - K H) P (1 - K H)^T + K R K^T keeps P positive semi-definite under rounding; it is evaluated
+    expanded, as P - K H P + (K S - P H^T) K^T, which is the same polynomial in K for any K (not the
+    optimal-gain shortcut P - K H P), and P is then symmetrized. Angle innovations are wrapped to
+    (-pi, pi] (measured yaw jumps by 2 pi), and so are the estimated angles.
 
 Output: [w[:3], Theta^-T w[3:]] = [f_ex world (N), M_body (N m)] at the estimated attitude.
+
+Implementation
+    update runs at every sample beside a flight stack, so the nonlinear model, its Jacobian, the state
+    step and the output are Python scalars in closed form, and numpy handles only the 18x18 covariance
+    (a few calls per step). test_ekf checks them against a dense matrix reference built on model.py.
 """
 
 from __future__ import annotations
@@ -124,6 +132,7 @@ _JAC_COLS = np.array([3, 4, 5] * 3 + [3, 4, 9, 10, 11, 15, 16, 17] * 3)
 _F_TEMPLATE = np.zeros((18, 18))
 _F_TEMPLATE[range(6), range(6, 12)] = 1.0
 _F_INDEX = (_JAC_ROWS + 6) * 18 + _JAC_COLS
+_EYE = np.eye(18)
 
 
 def _acceleration_terms(x: list, u: list, params: VehicleParams) -> tuple[list, list]:
@@ -146,55 +155,60 @@ def _acceleration_terms(x: list, u: list, params: VehicleParams) -> tuple[list, 
               k * (-cp * cf * ct), k * (sp * ct + cp * sf * st), k * (cp * st + sp * sf * ct),
               k * (-sf * ct), k * (-cf * st), 0.0]
 
-    # Body rates omega = Theta xi_dot, Thetadot xi_dot, and b = I Thetadot xi_dot + omega x I omega (body, N m).
-    w1, w2, w3 = ct * r1 - cf * st * r3, r2 + sf * r3, st * r1 + cf * ct * r3
-    d1 = -st * r1 * r2 + (sf * st * r1 - cf * ct * r2) * r3
+    # Body rates omega = Theta xi_dot and Thetadot xi_dot (rad/s, rad/s^2).
+    sfst, sfct, cfst, cfct = sf * st, sf * ct, cf * st, cf * ct
+    w1, w2, w3 = ct * r1 - cfst * r3, r2 + sf * r3, st * r1 + cfct * r3
+    d1 = -st * r1 * r2 + (sfst * r1 - cfct * r2) * r3
     d2 = cf * r1 * r3
-    d3 = ct * r1 * r2 - (sf * ct * r1 + cf * st * r2) * r3
+    d3 = ct * r1 * r2 - (sfct * r1 + cfst * r2) * r3
+    # Euler: I (Theta xi_dd + Thetadot xi_dot) + omega x I omega = tau + m_body, m_body = Theta^-T w[3:].
     b1, b2, b3 = a * d1 + (c - b) * w2 * w3, b * d2 + (a - c) * w3 * w1, c * d3 + (b - a) * w1 * w2
-    # I (Theta xi_dd + Thetadot xi_dot) + omega x I omega = tau + m_body, m_body = Theta^-T w[3:].
     g1, g2, g3 = _theta_inv_t(ct, st, cf, tf, n1, n2, n3)
     q1, q2, q3 = _theta_inv(ct, st, cf, tf, (g1 - b1 + tau1) / a, (g2 - b2 + tau2) / b, (g3 - b3 + tau3) / c)
     acc += (q1, q2, q3)
 
+    # Partials: J d(xi_dd) = -Theta^T u_body, so d(xi_dd) = -Theta^-1 I^-1 u_body; below u = I^-1 u_body.
+    ia, ib, ic = 1.0 / a, 1.0 / b, 1.0 / c
+    ka, kb, kc = (c - b) * ia, (a - c) * ib, (b - a) * ic
+
     def gyro(v1: float, v2: float, v3: float) -> tuple:
-        """d(omega x I omega)/d(omega) v."""
-        return (c - b) * (w2 * v3 + w3 * v2), (a - c) * (w3 * v1 + w1 * v3), (b - a) * (w1 * v2 + w2 * v1)
+        """I^-1 d(omega x I omega)/d(omega) v."""
+        return ka * (w2 * v3 + w3 * v2), kb * (w3 * v1 + w1 * v3), kc * (w1 * v2 + w2 * v1)
 
     def column(u1: float, u2: float, u3: float) -> tuple:
-        """d(xi_dd) = -J^-1 Theta^T u = -Theta^-1 I^-1 u for a body-torque perturbation u."""
-        return _theta_inv(ct, st, cf, tf, -u1 / a, -u2 / b, -u3 / c)
+        """-Theta^-1 u."""
+        s13 = st * u1 - ct * u3
+        return -ct * u1 - st * u3, -u2 - tf * s13, s13 / cf
 
-    # d/d(xi_k): J d(xi_dd) = -dTheta_k^T m_body - Theta^T (db/dxi_k + I dTheta_k xi_dd).
-    e3 = sf * st * g1 + cf * g2 - sf * ct * g3  # (dTheta/dphi^T m_body)[2]; its other entries vanish
-    o1, o2, o3 = gyro(sf * st * r3, cf * r3, -sf * ct * r3)  # omega_phi = dTheta/dphi xi_dot
-    col_phi = column(-st * e3 / cf + a * ((cf * st * r1 + sf * ct * r2) * r3 + sf * st * q3) + o1,
-                     b * (cf * q3 - sf * r1 * r3) + o2,
-                     ct * e3 / cf + c * ((sf * st * r2 - cf * ct * r1) * r3 - sf * ct * q3) + o3)
+    # d/d(xi_k): u_body = dTheta_k^T m_body + Theta^T (d(Thetadot xi_dot)/dxi_k + dTheta_k xi_dd) + gyro(omega_k)
+    # with omega_k = dTheta_k xi_dot (the Theta^T dropped: it cancels against J = Theta^T I Theta).
+    e3 = (sfst * g1 + cf * g2 - sfct * g3) / cf  # Theta^-T dTheta_phi^T m_body = (-st, 0, ct) e3
+    o1, o2, o3 = gyro(sfst * r3, cf * r3, -sfct * r3)
+    col_phi = column(-st * e3 * ia + (cfst * r1 + sfct * r2) * r3 + sfst * q3 + o1,
+                     cf * q3 - sf * r1 * r3 + o2,
+                     ct * e3 * ic + (sfst * r2 - cfct * r1) * r3 - sfct * q3 + o3)
     h1, _, h3 = _theta_inv_t(ct, st, cf, tf, ct * g3 - st * g1, 0.0, -cf * (ct * g1 + st * g3))
-    om1, om3 = -st * r1 - cf * ct * r3, ct * r1 - cf * st * r3  # omega_theta (its 2nd entry is 0)
+    om1, om3 = -st * r1 - cfct * r3, ct * r1 - cfst * r3  # omega_theta; its 2nd entry is 0
     o1, o2, o3 = gyro(om1, 0.0, om3)
-    col_theta = column(h1 + a * (-ct * r1 * r2 + (sf * ct * r1 + cf * st * r2) * r3 - st * q1 - cf * ct * q3) + o1,
+    col_theta = column(h1 * ia - ct * r1 * r2 + (sfct * r1 + cfst * r2) * r3 - st * q1 - cfct * q3 + o1,
                        o2,
-                       h3 + c * (-st * r1 * r2 + (sf * st * r1 - cf * ct * r2) * r3 + ct * q1 - cf * st * q3) + o3)
-    # d/d(xi_dot_j): db/dxi_dot_j = I d(Thetadot xi_dot)/dxi_dot_j + gyro(Theta e_j).
+                       h3 * ic - st * r1 * r2 + (sfst * r1 - cfct * r2) * r3 + ct * q1 - cfst * q3 + o3)
+    # d/d(xi_dot_j): u_body = I d(Thetadot xi_dot)/dxi_dot_j + gyro(Theta e_j).
     o1, o2, o3 = gyro(ct, 0.0, st)
-    col_r1 = column(a * (sf * st * r3 - st * r2) + o1, b * (cf * r3) + o2, c * (ct * r2 - sf * ct * r3) + o3)
-    o1, o2, o3 = gyro(0.0, 1.0, 0.0)
-    col_r2 = column(a * om1 + o1, o2, c * om3 + o3)
-    o1, o2, o3 = gyro(-cf * st, sf, cf * ct)
-    col_r3 = column(a * (sf * st * r1 - cf * ct * r2) + o1, b * (cf * r1) + o2,
-                    -c * (sf * ct * r1 + cf * st * r2) + o3)
+    col_r1 = column(sfst * r3 - st * r2 + o1, cf * r3 + o2, ct * r2 - sfct * r3 + o3)
+    col_r2 = column(om1 + ka * w3, 0.0, om3 + kc * w1)  # gyro(0, 1, 0) = (ka w3, 0, kc w1)
+    o1, o2, o3 = gyro(-cfst, sf, cfct)
+    col_r3 = column(sfst * r1 - cfct * r2 + o1, cf * r1 + o2, -(sfct * r1 + cfst * r2) + o3)
     # J^-1 = Theta^-1 I^-1 Theta^-T (symmetric).
-    ia, ib, ic = 1.0 / a, 1.0 / b, 1.0 / c
     j11 = ct * ct * ia + st * st * ic
     j12 = tf * st * ct * (ia - ic)
     j13 = st * ct * (ic - ia) / cf
     j22 = tf * tf * (st * st * ia + ct * ct * ic) + ib
     j23 = -tf * (st * st * ia + ct * ct * ic) / cf
     j33 = (st * st * ia + ct * ct * ic) / (cf * cf)
-    for i, j_row in enumerate(((j11, j12, j13), (j12, j22, j23), (j13, j23, j33))):
-        values += (col_phi[i], col_theta[i], col_r1[i], col_r2[i], col_r3[i], *j_row)
+    values += (col_phi[0], col_theta[0], col_r1[0], col_r2[0], col_r3[0], j11, j12, j13,
+               col_phi[1], col_theta[1], col_r1[1], col_r2[1], col_r3[1], j12, j22, j23,
+               col_phi[2], col_theta[2], col_r1[2], col_r2[2], col_r3[2], j13, j23, j33)
     return acc, values
 
 
@@ -224,11 +238,11 @@ def _taylor(x: list, u: list, dt: float, params: VehicleParams) -> tuple[list, n
     f_jac = _F_TEMPLATE.copy()
     f_jac.put(_F_INDEX, values)
     f_jac[6, 12] = f_jac[7, 13] = f_jac[8, 14] = 1.0 / params.mass
-    phi = f_jac @ f_jac
-    phi *= half
-    f_jac *= dt
-    phi += f_jac
-    phi.flat[::19] += 1.0
+    # Phi = 1 + F (dt 1 + dt^2/2 F).
+    g = f_jac * half
+    g.ravel()[::19] += dt  # g is a fresh C-contiguous array, so ravel() is a view
+    phi = f_jac @ g
+    phi += _EYE
     return x_next, phi
 
 
@@ -270,7 +284,7 @@ class ExtendedKalmanFilter:
             return np.zeros(6)
         x, phi = _taylor(self._x.tolist(), u.tolist(), dt, self.params)
         p = phi @ self._p @ phi.T
-        p.flat[::19] += self._q * dt
+        p.ravel()[::19] += self._q * dt  # p is a fresh C-contiguous array, so ravel() is a view
         x = self._correct(x, p, eta.tolist() + eta_dot.tolist())
         self._x = np.array(x)
         phi_, theta = x[3], x[4]
@@ -291,18 +305,19 @@ class ExtendedKalmanFilter:
         if info:  # S not numerically positive definite: fall back to LU
             sol = np.linalg.solve(s, rhs)
         gain_t = sol[:, :18]
+        gain = gain_t.T
         # rhs^T S^-1 y = [K y, y^T S^-1 y].
         *dx, self._nis = (rhs.T @ sol[:, 18]).tolist()
         x = [xi + d for xi, d in zip(x, dx)]
         x[3:6] = [_wrap(a) for a in x[3:6]]
-        # Joseph form regrouped: with A = (1 - K H) P, P+ = A (1 - K H)^T + K R K^T = A + (K R - A H^T) K^T.
-        a = p - gain_t.T @ rhs[:, :18]
-        kr = gain_t.T * self._r
-        kr -= a[:, :12]
-        a += kr @ gain_t
-        a += a.T
-        a *= 0.5
-        self._p = a
+        # Joseph form, expanded: (1 - K H) P (1 - K H)^T + K R K^T = P - K H P + (K S - P H^T) K^T for any K.
+        p_plus = p - gain @ rhs[:, :18]
+        residual = gain @ s
+        residual -= p[:, :12]
+        p_plus += residual @ gain_t
+        p_plus += p_plus.T
+        p_plus *= 0.5
+        self._p = p_plus
         return x
 
     def diagnostics(self) -> dict[str, float]:
