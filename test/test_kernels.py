@@ -34,3 +34,15 @@ def test_world_channels_is_world_z_of_the_body_torque():
         out = world_channels(np.r_[f, m_body], xi)
         np.testing.assert_allclose(out[:3], f)
         assert np.isclose(out[3], (rotation_matrix(xi) @ m_body)[2], atol=1e-12)
+
+
+def test_pose_twist_round_trip():
+    from agno_msgs_free_pkg.model import eta_from_pose_twist, pose_twist_from_eta, rotation_from_quaternion
+
+    for xi, v, xi_dot in STATES:
+        eta, eta_dot = np.r_[v, xi], np.r_[RNG.normal(size=3), xi_dot]
+        position, q, v_body, omega = pose_twist_from_eta(eta, eta_dot)
+        np.testing.assert_allclose(rotation_from_quaternion(q) @ v_body, eta_dot[:3], atol=1e-12)  # REP-105 body twist
+        back_eta, back_eta_dot = eta_from_pose_twist(position, q, v_body, omega)
+        np.testing.assert_allclose(back_eta, eta, atol=1e-12)
+        np.testing.assert_allclose(back_eta_dot, eta_dot, atol=1e-10)

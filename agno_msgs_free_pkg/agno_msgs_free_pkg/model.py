@@ -284,3 +284,23 @@ def euler_from_quaternion(q) -> np.ndarray:
     theta = math.atan2(-2 * (x * z - w * y), 1 - 2 * (x * x + y * y))
     psi = math.atan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z))
     return np.array([phi, theta, psi])
+
+
+# --- pose/twist <-> eta (Odometry per REP-105: pose in world, twist in the child/body frame) ---------
+
+
+def eta_from_pose_twist(position, quaternion, linear_body, angular_body) -> tuple[np.ndarray, np.ndarray]:
+    """(eta, eta_dot) from a world pose (m, unit quaternion [w, x, y, z] body->world) and a body-frame twist
+    (m/s, rad/s): v_world = R v_body, xi_dot = Theta^-1 omega_body."""
+    xi = euler_from_quaternion(quaternion)
+    v_world = rotation_from_quaternion(np.asarray(quaternion, dtype=float)) @ np.asarray(linear_body, dtype=float)
+    eta = np.concatenate([np.asarray(position, dtype=float), xi])
+    return eta, np.concatenate([v_world, body_rates_to_euler_rates(xi, angular_body)])
+
+
+def pose_twist_from_eta(eta, eta_dot) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of :func:`eta_from_pose_twist`: (position, quaternion [w, x, y, z], v_body, omega_body)."""
+    eta, eta_dot = np.asarray(eta, dtype=float), np.asarray(eta_dot, dtype=float)
+    xi = eta[3:]
+    rot = rotation_matrix(xi)
+    return eta[:3].copy(), quaternion_from_euler(xi), rot.T @ eta_dot[:3], euler_rate_matrix(xi) @ eta_dot[3:]

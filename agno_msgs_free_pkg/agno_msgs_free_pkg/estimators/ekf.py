@@ -229,8 +229,10 @@ def _taylor(x: list, u: list, dt: float, params: VehicleParams) -> tuple[list, n
     a4, a5, a6 = acc[3:]
     v = values
     # F f in the velocity rows (w is constant): d(eta_dd)/d(eta) eta_dot + d(eta_dd)/d(eta_dot) eta_dd.
-    jerk = [v[0] * r1 + v[1] * r2 + v[2] * r3, v[3] * r1 + v[4] * r2 + v[5] * r3, v[6] * r1 + v[7] * r2 + v[8] * r3]
-    jerk += (v[i] * r1 + v[i + 1] * r2 + v[i + 2] * a4 + v[i + 3] * a5 + v[i + 4] * a6 for i in (9, 17, 25))
+    jerk = (v[0] * r1 + v[1] * r2 + v[2] * r3, v[3] * r1 + v[4] * r2 + v[5] * r3, v[6] * r1 + v[7] * r2 + v[8] * r3,
+            v[9] * r1 + v[10] * r2 + v[11] * a4 + v[12] * a5 + v[13] * a6,
+            v[17] * r1 + v[18] * r2 + v[19] * a4 + v[20] * a5 + v[21] * a6,
+            v[25] * r1 + v[26] * r2 + v[27] * a4 + v[28] * a5 + v[29] * a6)
     half = 0.5 * dt * dt
     x_next = [p + (dt * q + half * w) for p, q, w in zip(x[:6], x[6:12], acc)]
     x_next += [q + (dt * w + half * j) for q, w, j in zip(x[6:12], acc, jerk)]
@@ -294,24 +296,25 @@ class ExtendedKalmanFilter:
 
     def _correct(self, x: list, p: np.ndarray, z: list) -> list:
         """Measurement update of the predicted x (18), P with z = [eta, eta_dot]; sets P and nis, returns x."""
+        p_rows = p[:12]  # H P
         rhs = np.empty((12, 19), order="F")  # LAPACK's layout, so dposv does not copy it
-        rhs[:, :18] = p[:12]
+        rhs[:, :18] = p_rows
         innovation = [zi - xi for zi, xi in zip(z, x)]
         innovation[3:6] = [_wrap(a) for a in innovation[3:6]]
         rhs[:, 18] = innovation
-        s = p[:12, :12] + self._r_matrix
+        s = p_rows[:, :12] + self._r_matrix
         # One Cholesky solve gives K^T = S^-1 P[:12, :] (S, P symmetric) and S^-1 y.
         _, sol, info = dposv(s, rhs)
         if info:  # S not numerically positive definite: fall back to LU
             sol = np.linalg.solve(s, rhs)
         gain_t = sol[:, :18]
         gain = gain_t.T
-        # rhs^T S^-1 y = [K y, y^T S^-1 y].
-        *dx, self._nis = (rhs.T @ sol[:, 18]).tolist()
+        # (S^-1 y)^T rhs = [K y, y^T S^-1 y].
+        *dx, self._nis = (sol[:, 18] @ rhs).tolist()
         x = [xi + d for xi, d in zip(x, dx)]
         x[3:6] = [_wrap(a) for a in x[3:6]]
         # Joseph form, expanded: (1 - K H) P (1 - K H)^T + K R K^T = P - K H P + (K S - P H^T) K^T for any K.
-        p_plus = p - gain @ rhs[:, :18]
+        p_plus = p - gain @ p_rows
         residual = gain @ s
         residual -= p[:, :12]
         p_plus += residual @ gain_t

@@ -1,0 +1,90 @@
+"""Parameter discipline shared by every agno node (ros2_controllers style).
+
+A node lists its parameters once, as a table of :class:`ParameterSpec`. :class:`ParameterTable` declares
+them with descriptors (description, range, read-only), builds the node's core config from the values
+(the core's dataclasses validate), and re-validates every ``set_parameters`` request the same way:
+an invalid request is refused with the core's reason and changes nothing; a valid one is applied
+through the node's ``apply`` callback at once (no restart).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+Config = TypeVar("Config")
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """name, default (its type is the parameter's type), description (with units), inclusive range for
+    numbers, read_only (fixed after start)."""
+
+    name: str
+    default: bool | int | float | str | list[float] | list[str]
+    description: str
+    range: tuple[float, float] | None = None
+    read_only: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        desc = ParameterDescriptor(name=self.name, description=self.description, read_only=self.read_only)
+        if self.range is not None and isinstance(self.default, int) and not isinstance(self.default, bool):
+            desc.integer_range = [IntegerRange(from_value=int(self.range[0]), to_value=int(self.range[1]), step=1)]
+        elif self.range is not None and isinstance(self.default, float):
+            desc.floating_point_range = [FloatingPointRange(from_value=float(self.range[0]),
+                                                            to_value=float(self.range[1]), step=0.0)]
+        return desc
+
+
+class ParameterTable(Generic[Config]):
+    """Declares ``specs`` on ``node``; ``build(values) -> config`` must raise ValueError/TypeError with a
+    reason for invalid values; ``apply(config)`` takes a valid config into use.
+
+    Raises ValueError at construction if the start-up values (defaults, YAML, overrides) are invalid.
+    """
+
+    def __init__(self, node: Node, specs: Sequence[ParameterSpec], build: Callable[[dict[str, Any]], Config],
+                 apply: Callable[[Config], None]) -> None:
+        self._node, self._build, self._apply = node, build, apply
+        self.specs = {spec.name: spec for spec in specs}
+        for spec in specs:
+            try:
+                node.declare_parameter(spec.name, spec.default, spec.descriptor())
+            except (InvalidParameterValueException, InvalidParameterTypeException) as err:
+                raise ValueError(f"{node.get_name()}: invalid parameter {spec.name!r}: {err}") from err
+        self.config: Config = self._checked(self.values())
+        apply(self.config)
+        self._pending: Config | None = None
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._on_applied)
+
+    def values(self) -> dict[str, Any]:
+        return {name: self._node.get_parameter(name).value for name in self.specs}
+
+    def _checked(self, values: dict[str, Any]) -> Config:
+        try:
+            return self._build(values)
+        except (ValueError, TypeError) as err:
+            raise ValueError(f"{self._node.get_name()}: invalid parameters: {err}") from err
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        changes = {p.name: p.value for p in params if p.name in self.specs}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            self._pending = self._build({**self.values(), **changes})
+        except (ValueError, TypeError) as err:
+            self._pending = None
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _on_applied(self, params: list[Parameter]) -> None:
+        if self._pending is not None and any(p.name in self.specs for p in params):
+            self.config, self._pending = self._pending, None
+            self._apply(self.config)
