@@ -17,11 +17,16 @@ from agno_msgs_free_pkg.estimators.ekf import (
 )
 from agno_msgs_free_pkg.model import (
     VehicleParams,
+    body_wrench,
+    euler_rate_matrix,
     euler_rate_matrix_partials,
     generalized_coriolis,
     generalized_inertia,
     gravity_vector,
+    inertia_tensor,
     input_matrix,
+    rotation_matrix,
+    skew,
 )
 from agno_msgs_free_pkg.plant import RigidBodyPlant
 
@@ -235,3 +240,115 @@ def test_covariance_stays_symmetric_positive_definite_under_noise():
     np.testing.assert_array_equal(p, p.T)
     assert np.linalg.eigvalsh(p)[0] > 0
     assert 6.0 < np.mean(nis[100:]) < 14.0  # chi^2 with 12 dof has mean 12
+
+
+# --- the scalar hot path against the dense matrix formulation --------------------------------------------
+
+
+def matrix_acceleration_jacobian(x: np.ndarray, u: np.ndarray, params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+    """Reference for acceleration_jacobian in matrices (model.py's Theta, its partials, skew)."""
+    inertia = np.asarray(params.inertia)
+    xi, xi_dot, thrust, tau = x[3:6], x[9:12], u[0], u[1:]
+    acc, jac = np.empty(6), np.zeros((6, 18))
+    rot = rotation_matrix(xi)
+    acc[:3] = (x[12:15] + thrust * rot[:, 2]) / params.mass - params.g * np.array([0.0, 0.0, 1.0])
+    # R = Rz(psi) Rx(phi) Ry(theta): d(R e3)/d(phi, theta, psi) = (-cos(theta) R e2, R e1, e3 x R e3).
+    d_re3 = np.stack([-math.cos(xi[1]) * rot[:, 1], rot[:, 0], np.cross([0.0, 0.0, 1.0], rot[:, 2])], axis=1)
+    jac[:3, 3:6] = thrust / params.mass * d_re3
+    jac[0, 12] = jac[1, 13] = jac[2, 14] = 1.0 / params.mass
+    th = euler_rate_matrix(xi)
+    j_inv = np.linalg.inv(inertia_tensor(xi, inertia))
+    th_phi, th_theta = euler_rate_matrix_partials(xi)
+    th_pp, th_pt, th_tt = euler_rate_matrix_second_partials(xi)
+    omega = th @ xi_dot
+    gyro = skew(omega) * inertia - skew(inertia * omega)
+    th_dot = th_phi * xi_dot[0] + th_theta * xi_dot[1]
+    b = inertia * (th_dot @ xi_dot) + skew(omega) @ (inertia * omega)
+    xi_dd = j_inv @ (x[15:18] - th.T @ (b - tau))
+    acc[3:] = xi_dd
+    m_body = b - tau + inertia * (th @ xi_dd)
+    d_rate = th_dot.copy()
+    for k, (th_k, th_k_phi, th_k_theta) in enumerate(((th_phi, th_pp, th_pt), (th_theta, th_pt, th_tt))):
+        b_k = inertia * ((th_k_phi * xi_dot[0] + th_k_theta * xi_dot[1]) @ xi_dot) + gyro @ th_k @ xi_dot
+        jac[3:, 3 + k] = -j_inv @ (th_k.T @ m_body + th.T @ (b_k + inertia * (th_k @ xi_dd)))
+        d_rate[:, k] += th_k @ xi_dot
+    jac[3:, 9:12] = -j_inv @ (th.T @ (inertia[:, None] * d_rate + gyro @ th))
+    jac[3:, 15:18] = j_inv
+    return acc, jac
+
+
+def reference_step(x, p, dt, eta, eta_dot, u, config: EkfConfig, params: VehicleParams):
+    """One EKF step with dense matrices: Taylor step, Phi P Phi^T + Q dt, LU solve, literal Joseph form."""
+    acc, jac = matrix_acceleration_jacobian(x, u, params)
+    f_jac = np.zeros((18, 18))
+    f_jac[:6, 6:12] = np.eye(6)
+    f_jac[6:12] = jac
+    half = 0.5 * dt * dt
+    x = x + np.concatenate([dt * x[6:12] + half * acc,
+                            dt * acc + half * (jac[:, :6] @ x[6:12] + jac[:, 6:12] @ acc), np.zeros(6)])
+    phi = np.eye(18) + dt * f_jac + half * f_jac @ f_jac
+    p = phi @ p @ phi.T + np.diag(np.array(config.q_eta + config.q_eta_dot + config.q_wrench) * dt)
+    r = np.diag(config.r_eta + config.r_eta_dot)
+    h = np.eye(12, 18)
+    innovation = np.concatenate([eta, eta_dot]) - h @ x
+    innovation[3:6] = wrap_angle(innovation[3:6])
+    s = h @ p @ h.T + r
+    gain = p @ h.T @ np.linalg.inv(s)
+    x = x + gain @ innovation
+    x[3:6] = wrap_angle(x[3:6])
+    a = np.eye(18) - gain @ h
+    p = a @ p @ a.T + gain @ r @ gain.T
+    return x, 0.5 * (p + p.T), float(innovation @ np.linalg.solve(s, innovation)), body_wrench(x[12:], x[3:6])
+
+
+def test_scalar_acceleration_jacobian_matches_the_matrix_formulation():
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        x, u = random_state(rng), random_input(rng)
+        acc, jac = acceleration_jacobian(x, u, PARAMS)
+        ref_acc, ref_jac = matrix_acceleration_jacobian(x, u, PARAMS)
+        np.testing.assert_allclose(acc, ref_acc, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(jac, ref_jac, rtol=1e-12, atol=1e-12)
+
+
+def noisy_tumbling_samples(steps: int, seed: int = 8):
+    """(t, eta, eta_dot, u) of a tumbling, yaw-spinning plant with motion-capture noise and jittered dt."""
+    rng = np.random.default_rng(seed)
+    plant = RigidBodyPlant(PARAMS, substeps=5)
+    sigma = np.array([0.003] * 6 + [0.02] * 3 + [0.01] * 3)
+    u_q = plant.allocator.allocate(HOVER + np.array([1.0, 0.02, -0.005, 0.3]))
+    yield 0.0, plant.state.eta(), plant.state.eta_dot(), HOVER
+    for _ in range(steps):
+        u = plant.step(u_q, 0.01 * rng.uniform(0.8, 1.2), lambda _t: np.array([1.0, -0.5, 0.3, 0.01, 0.0, 0.05]))
+        noise = sigma * rng.standard_normal(12)
+        yield plant.time, wrap_angle(plant.state.eta() + noise[:6]), plant.state.eta_dot() + noise[6:], u
+
+
+def test_update_matches_the_dense_reference_step():
+    config = EkfConfig()
+    est = ExtendedKalmanFilter(PARAMS, 0.01, config)
+    t_prev = None
+    for t, eta, eta_dot, u in noisy_tumbling_samples(400):
+        x, p = est._x.copy(), est._p.copy()
+        out = est.update(t, eta, eta_dot, u)
+        if t_prev is not None:
+            ref_x, ref_p, ref_nis, ref_out = reference_step(x, p, t - t_prev, eta, eta_dot, u, config, PARAMS)
+            np.testing.assert_allclose(out, ref_out, rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(est._x, ref_x, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(est._p, ref_p, rtol=0, atol=1e-12 * np.abs(ref_p).max())
+            assert est.diagnostics()["nis"] == pytest.approx(ref_nis, rel=1e-9)
+        t_prev = t
+    assert abs(est._x[5]) <= math.pi and np.all(est._p == est._p.T)
+
+
+def test_correct_falls_back_when_s_is_not_positive_definite():
+    est = ExtendedKalmanFilter(PARAMS, 0.01, EkfConfig())
+    est.update(0.0, np.zeros(6), np.zeros(6), HOVER)
+    est._p = -np.eye(18)  # S = P[:12, :12] + R is negative definite: no Cholesky factor
+    x, p = est._x.copy(), est._p.copy()
+    eta, eta_dot = np.full(6, 0.01), np.full(6, -0.02)
+    out = est.update(0.01, eta, eta_dot, HOVER)
+    ref_x, ref_p, ref_nis, ref_out = reference_step(x, p, 0.01, eta, eta_dot, HOVER, est.config, PARAMS)
+    np.testing.assert_allclose(out, ref_out, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(est._p, ref_p, rtol=1e-9, atol=1e-12)
+    assert est.diagnostics()["nis"] == pytest.approx(ref_nis, rel=1e-9)

@@ -167,7 +167,8 @@ def _acceleration_terms(x: list, u: list, params: VehicleParams) -> tuple[list, 
     q1, q2, q3 = _theta_inv(ct, st, cf, tf, (g1 - b1 + tau1) / a, (g2 - b2 + tau2) / b, (g3 - b3 + tau3) / c)
     acc += (q1, q2, q3)
 
-    # Partials: J d(xi_dd) = -Theta^T u_body, so d(xi_dd) = -Theta^-1 I^-1 u_body; below u = I^-1 u_body.
+    # Partials: J d(xi_dd) = -Theta^T u_body, so d(xi_dd) = -Theta^-1 I^-1 u_body; column() takes u = I^-1 u_body
+    # (body, rad/s^2 per unit of the perturbed state entry).
     ia, ib, ic = 1.0 / a, 1.0 / b, 1.0 / c
     ka, kb, kc = (c - b) * ia, (a - c) * ib, (b - a) * ic
 
@@ -180,8 +181,8 @@ def _acceleration_terms(x: list, u: list, params: VehicleParams) -> tuple[list, 
         s13 = st * u1 - ct * u3
         return -ct * u1 - st * u3, -u2 - tf * s13, s13 / cf
 
-    # d/d(xi_k): u_body = dTheta_k^T m_body + Theta^T (d(Thetadot xi_dot)/dxi_k + dTheta_k xi_dd) + gyro(omega_k)
-    # with omega_k = dTheta_k xi_dot (the Theta^T dropped: it cancels against J = Theta^T I Theta).
+    # d/d(xi_k), k = phi, theta: u_body = Theta^-T dTheta_k^T m_body + I (d(Thetadot xi_dot)/dxi_k + dTheta_k xi_dd)
+    # + d(omega x I omega)/d(omega) dTheta_k xi_dot.
     e3 = (sfst * g1 + cf * g2 - sfct * g3) / cf  # Theta^-T dTheta_phi^T m_body = (-st, 0, ct) e3
     o1, o2, o3 = gyro(sfst * r3, cf * r3, -sfct * r3)
     col_phi = column(-st * e3 * ia + (cfst * r1 + sfct * r2) * r3 + sfst * q3 + o1,
@@ -193,7 +194,7 @@ def _acceleration_terms(x: list, u: list, params: VehicleParams) -> tuple[list, 
     col_theta = column(h1 * ia - ct * r1 * r2 + (sfct * r1 + cfst * r2) * r3 - st * q1 - cfct * q3 + o1,
                        o2,
                        h3 * ic - st * r1 * r2 + (sfst * r1 - cfct * r2) * r3 + ct * q1 - cfst * q3 + o3)
-    # d/d(xi_dot_j): u_body = I d(Thetadot xi_dot)/dxi_dot_j + gyro(Theta e_j).
+    # d/d(xi_dot_j): u_body = I d(Thetadot xi_dot)/dxi_dot_j + d(omega x I omega)/d(omega) Theta e_j.
     o1, o2, o3 = gyro(ct, 0.0, st)
     col_r1 = column(sfst * r3 - st * r2 + o1, cf * r3 + o2, ct * r2 - sfct * r3 + o3)
     col_r2 = column(om1 + ka * w3, 0.0, om3 + kc * w1)  # gyro(0, 1, 0) = (ka w3, 0, kc w1)
@@ -278,6 +279,7 @@ class ExtendedKalmanFilter:
         self._nis = math.nan
 
     def update(self, t: float, eta, eta_dot, u) -> np.ndarray:
+        """One predict-correct step (see WrenchEstimator); returns [f_ex (world, N), M_body (body, N m)]."""
         dt, eta, eta_dot, u = check_sample(self._t, t, eta, eta_dot, u)
         first = self._t is None
         self._t = float(t)
@@ -289,9 +291,9 @@ class ExtendedKalmanFilter:
         p.ravel()[::19] += self._q * dt  # p is a fresh C-contiguous array, so ravel() is a view
         x = self._correct(x, p, eta.tolist() + eta_dot.tolist())
         self._x = np.array(x)
-        phi_, theta = x[3], x[4]
-        cf = math.cos(phi_)
-        m_body = _theta_inv_t(math.cos(theta), math.sin(theta), cf, math.sin(phi_) / cf, *x[15:])
+        roll, pitch = x[3], x[4]
+        cf = math.cos(roll)
+        m_body = _theta_inv_t(math.cos(pitch), math.sin(pitch), cf, math.sin(roll) / cf, *x[15:])
         return np.array(x[12:15] + list(m_body))
 
     def _correct(self, x: list, p: np.ndarray, z: list) -> list:
