@@ -163,3 +163,41 @@ def test_contract_first_call_reset_and_time(name):
     est.reset()
     assert np.array_equal(est.update(0.0, np.zeros(6), np.ones(6), HOVER_U), np.zeros(6))
     assert isinstance(est.diagnostics(), dict)
+
+
+def ramp_push_error(**options):
+    """Free body, hover thrust, push f_x = 0.5 t N (exact plant data): estimate minus truth after 8 s."""
+    plant = RigidBodyPlant(P, PlantState.at_rest(), substeps=10)
+
+    def push(t):
+        return np.array([0.5 * t, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+    est = make_estimator("agno", **options)
+    u_q, u = plant.allocator.allocate(HOVER_U), np.array(HOVER_U)
+    for k in range(801):
+        out = est.update(k * 0.01, plant.state.eta(), plant.state.eta_dot(), u)
+        if k < 800:
+            u = plant.step(u_q, 0.01, push)
+    return out[0] - 0.5 * 8.0
+
+
+# A sample sees the momentum change over (t_{k-1}, t_k]: the interval's mean push, half a step late,
+# i.e. 0.5 N/s * 0.005 s = 0.0025 N on this ramp, on top of the observer's own lag.
+HALF_STEP = 0.5 * 0.005
+
+
+def test_bandwidth_form_lags_a_ramp_by_slope_over_bandwidth():
+    # First order: e_dot = -w e + f_dot -> steady lag f_dot / w = 0.5 / 4 N (hand-derived).
+    assert ramp_push_error(bandwidth=(4.0,) * 6) == pytest.approx(-0.125 - HALF_STEP, abs=1e-4)
+
+
+def test_integral_action_tracks_a_ramp_without_lag():
+    # With damping the error obeys e_dd + 2 zeta w e_d + w^2 e = f_dd = 0: no steady lag on a ramp.
+    assert ramp_push_error(bandwidth=(4.0,) * 6, damping=0.7) == pytest.approx(-HALF_STEP, abs=1e-4)
+
+
+def test_damping_needs_a_bandwidth():
+    with pytest.raises(ValueError, match="damping"):
+        AgnoConfig(damping=0.5)
+    with pytest.raises(ValueError, match="damping"):
+        AgnoConfig(bandwidth=(1.0,) * 6, damping=0.0)

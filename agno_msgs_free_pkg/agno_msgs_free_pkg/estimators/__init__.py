@@ -14,9 +14,11 @@ from .agno import AdaptiveGainObserver, AgnoConfig
 from .base import WrenchEstimator
 from .ekf import EkfConfig, ExtendedKalmanFilter
 
-# Our tuned AGNO-family preset: per-channel bandwidth with an output low-pass (see README, tuning sweep).
-TUNED_BANDWIDTH = (4.0, 4.0, 4.0, 4.0, 4.0, 4.0)
-TUNED_OUTPUT_FILTER = (8.0, 8.0, 8.0, 8.0, 8.0, 8.0)
+# Our tuned AGNO-family preset (test/bench/sweep_estimators.py, tuned on noisy paper70 seeds 1-2):
+# momentum form with per-channel bandwidth (x, y, z, phi, theta, psi; rad/s), integral action with
+# damping 0.5 (0.4 scores 1% better but overshoots a step by 25% instead of 16%), output low-pass.
+TUNED = dict(bandwidth=(9.51, 9.51, 5.66, 4.76, 4.76, 4.76), damping=0.5,
+             output_filter=(11.31, 11.31, 6.73, 5.66, 5.66, 5.66))
 
 _Factory = Callable[..., WrenchEstimator]
 
@@ -34,7 +36,7 @@ def _ekf(params: VehicleParams, dt: float, **options) -> WrenchEstimator:
 _REGISTRY: dict[str, _Factory] = {
     "agno": _agno("agno"),
     "agno_literal": _agno("agno_literal", kappa_rate_compensation=False),
-    "agno_tuned": _agno("agno_tuned", bandwidth=TUNED_BANDWIDTH, output_filter=TUNED_OUTPUT_FILTER),
+    "agno_tuned": _agno("agno_tuned", **TUNED),
     "ekf": _ekf,
 }
 

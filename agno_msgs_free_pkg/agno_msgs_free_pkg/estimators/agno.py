@@ -17,6 +17,10 @@ Gain policies
 * ``bandwidth=(w_1..w_6)`` (ours): B = diag(w) in rad/s, K = diag(w) M(eta). Every channel of the
   generalized wrench converges at its own rate w_i regardless of attitude; the K-rate compensation
   is then the momentum-observer term diag(w) dM/dt eta_d.
+* ``damping=zeta`` (with a bandwidth; ours): integral action, the error obeys e_dd + 2 zeta w e_d + w^2 e = 0,
+  so a ramping push is tracked without lag (type 2). With r = M_{k-1} (eta_d_k - eta_d_{k-1}) + dt n_k and
+  g = 2 zeta w + dt w^2:  (1 + dt g) T^_k = T^_{k-1} + g r + dt z_{k-1},  z_k = z_{k-1} + w^2 (r - dt T^_k).
+  Without damping g = w and z = 0: the first-order form above.
 * ``output_filter=(w_f1..w_f6)``: a first-order low-pass (rad/s) on the generalized estimate. It makes
   the map from velocity noise to the estimate strictly proper (the observer alone passes noise
   through K with no roll-off); 0 turns a channel's filter off.
@@ -41,6 +45,7 @@ class AgnoConfig:
     k1: float = 0.3
     k2: float = 0.35
     bandwidth: tuple[float, ...] | None = None
+    damping: float | None = None
     output_filter: tuple[float, ...] | None = None
     kappa_rate_compensation: bool = True
     semi_implicit: bool = True
@@ -61,6 +66,8 @@ class AgnoConfig:
                 bound = "> 0" if positive else ">= 0"
                 raise ValueError(f"AgnoConfig: {name} must be 6 finite values {bound} rad/s, got {value}")
             object.__setattr__(self, name, tuple(float(v) for v in arr))
+        if self.damping is not None and (self.bandwidth is None or not (math.isfinite(self.damping) and self.damping > 0)):
+            raise ValueError(f"AgnoConfig: damping needs a bandwidth and must be finite and > 0, got {self.damping}")
 
 
 class AdaptiveGainObserver:
@@ -86,18 +93,19 @@ class AdaptiveGainObserver:
         self._eta_dot_prev = [0.0] * 6
         self._j_prev = (0.0,) * 5
         self._kappa_prev = 0.0
+        self._integral = [0.0] * 6
         self._kappa = 0.0
         self._tau_c = math.inf
 
     def _apply_gain(self, kappa: float, j: tuple, v: list) -> list:
-        """K v with K = kappa 1 (paper) or K = diag(w) M(eta) (bandwidth); j = (J11, J13, J22, J23, J33)."""
+        """kappa v (paper) or the momentum M(eta) v (bandwidth, whose gains act in _observer_step);
+        j = (J11, J13, J22, J23, J33)."""
         if self._w is None:
             return [kappa * x for x in v]
-        m, w = self.params.mass, self._w
+        m = self.params.mass
         j11, j13, j22, j23, j33 = j
-        mv = (m * v[0], m * v[1], m * v[2], j11 * v[3] + j13 * v[5], j22 * v[4] + j23 * v[5],
-              j13 * v[3] + j23 * v[4] + j33 * v[5])
-        return [wi * x for wi, x in zip(w, mv)]
+        return [m * v[0], m * v[1], m * v[2], j11 * v[3] + j13 * v[5], j22 * v[4] + j23 * v[5],
+                j13 * v[3] + j23 * v[4] + j33 * v[5]]
 
     def update(self, t: float, eta, eta_dot, u) -> np.ndarray:
         dt, eta, eta_dot, u = check_sample(self._t, t, eta, eta_dot, u)
@@ -116,7 +124,8 @@ class AdaptiveGainObserver:
             self._kappa, self._tau_c = kappa, max(m, _max_eigenvalue(j)) / kappa
         else:
             kappa = 0.0
-            self._kappa, self._tau_c = max(self._w), 1.0 / min(self._w)
+            # Envelope time constant: 1/w (first order) or 1/(zeta w) (with integral action).
+            self._kappa, self._tau_c = max(self._w), 1.0 / (min(self._w) * (cfg.damping or 1.0))
         if self._t is not None:
             sp, cp = math.sin(psi), math.cos(psi)
             # omega = Theta xi_dot; Thetadot xi_dot; h = I Thetadot xi_dot + omega x I omega - tau (body).
@@ -141,8 +150,7 @@ class AdaptiveGainObserver:
                 before = self._apply_gain(*prev_gain, self._eta_dot_prev)
                 step = [x - y for x, y in zip(now, before)]
                 step_kappa = kappa
-            rhs = [x + y for x, y in zip(self._estimate, step)]
-            self._estimate = self._observer_step(dt, step_kappa, j, rhs, n)
+            self._estimate = self._observer_step(dt, step_kappa, j, step, n)
             self._filtered = self._output_filter(dt, self._estimate)
         self._t, self._kappa_prev, self._j_prev, self._eta_dot_prev = float(t), kappa, j, rates
         g1, g2, g3 = self._filtered[3:]
@@ -150,12 +158,26 @@ class AdaptiveGainObserver:
         g3p = g3 - sf * g2
         return np.array([*self._filtered[:3], ct * g1 - st * g3p / cf, g2, st * g1 + ct * g3p / cf])
 
-    def _observer_step(self, dt: float, kappa: float, j: tuple, rhs: list, n: tuple) -> list:
-        """T^_k from rhs = T^_{k-1} + K_{k-1} (eta_dot_k - eta_dot_{k-1}) and n_k, with B = K M^-1."""
+    def _observer_step(self, dt: float, kappa: float, j: tuple, step: list, n: tuple) -> list:
+        """T^_k from step = K_{k-1} (eta_dot_k - eta_dot_{k-1}) (paper) or M_{k-1} (...) (bandwidth) and n_k."""
+        prev = self._estimate
         if self._w is not None:
+            # r = M_{k-1} (eta_dot_k - eta_dot_{k-1}) + dt n_k ~ dt T_ex, with no acceleration measured.
+            residual = [p + dt * x for p, x in zip(step, n)]
+            zeta = self.config.damping
+            gains = self._w if zeta is None else [2 * zeta * w + dt * w * w for w in self._w]
             if self.config.semi_implicit:
-                return [(r + dt * w * x) / (1.0 + dt * w) for r, w, x in zip(rhs, self._w, n)]
-            return [r + dt * w * (x - e) for r, w, x, e in zip(rhs, self._w, n, self._estimate)]
+                out = [(e + g * r + dt * z) / (1.0 + dt * g)
+                       for e, g, r, z in zip(prev, gains, residual, self._integral)]
+                base = out
+            else:
+                out = [e + g * (r - dt * e) + dt * z for e, g, r, z in zip(prev, gains, residual, self._integral)]
+                base = prev
+            if zeta is not None:
+                self._integral = [z + w * w * (r - dt * e)
+                                  for z, w, r, e in zip(self._integral, self._w, residual, base)]
+            return out
+        rhs = [x + y for x, y in zip(prev, step)]
         m = self.params.mass
         j11, j13, j22, j23, j33 = j
         if self.config.semi_implicit:
@@ -166,7 +188,7 @@ class AdaptiveGainObserver:
             mr = (j11 * r4 + j13 * r6 + s * n[3], j22 * r5 + j23 * r6 + s * n[4],
                   j13 * r4 + j23 * r5 + j33 * r6 + s * n[5])
             return trans + _solve_inertia((j11 + s, j13, j22 + s, j23, j33 + s), mr)
-        e = self._estimate
+        e = prev
         trans = [r + dt * kappa / m * (x - y) for r, x, y in zip(rhs[:3], n[:3], e[:3])]
         rot = _solve_inertia(j, [x - y for x, y in zip(n[3:], e[3:])])
         return trans + [r + dt * kappa * x for r, x in zip(rhs[3:], rot)]

@@ -24,9 +24,11 @@ Analytic Jacobian (no finite differences)
 Noise (defaults in :class:`EkfConfig`)
     Q = diag(q_eta, q_eta_dot, q_wrench) dt: continuous white-noise spectral densities times dt.
     * q_eta = 1e-6 (m^2/s, rad^2/s): slack only, since d(eta)/dt = eta_dot is exact.
-    * q_eta_dot = 1e-4 (m^2/s^3, rad^2/s^3): acceleration the filter may leave out of w.
-    * q_wrench = (50, 50, 50 N^2/s, 5, 5, 5 (N m)^2/s): the wrench random walk, the tuning knob;
-      larger tracks faster and passes more noise.
+    * q_eta_dot = 1e-8 (m^2/s^3, rad^2/s^3): acceleration the filter may leave out of w (the model is
+      exact here; any value <= 1e-6 scores the same).
+    * q_wrench = (1, 1, 0.1 N^2/s, 0.01, 0.01, 0.01 (N m)^2/s): the wrench random walk, the tuning knob
+      (larger tracks faster and passes more noise). These are the best of the documented sweep
+      (test/bench/sweep_estimators.py: log grids, tuned on noisy paper70 seeds 1-2, x/y and z apart).
     R = diag(r_eta, r_eta_dot): variances of the measurements, by default the motion-capture model of
     ERRATA: (3 mm)^2, (3 mrad)^2, (0.02 m/s)^2, (0.01 rad/s)^2.
     P0 = diag(r_eta, r_eta_dot, p0_wrench): the first sample sets eta, eta_dot; w starts at 0 with
@@ -82,8 +84,8 @@ class EkfConfig:
     stored as a 6-tuple: q_* are spectral densities, r_* and p0_wrench variances."""
 
     q_eta: Variances = 1e-6
-    q_eta_dot: Variances = 1e-4
-    q_wrench: Variances = (50.0, 50.0, 50.0, 5.0, 5.0, 5.0)
+    q_eta_dot: Variances = 1e-8
+    q_wrench: Variances = (1.0, 1.0, 0.1, 0.01, 0.01, 0.01)
     r_eta: Variances = (0.003**2,) * 3 + (0.003**2,) * 3
     r_eta_dot: Variances = (0.02**2,) * 3 + (0.01**2,) * 3
     p0_wrench: Variances = (100.0, 100.0, 100.0, 10.0, 10.0, 10.0)
