@@ -13,7 +13,7 @@ PKG_META := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/pyproject.toml
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND ?= Agg
 
-.PHONY: venv test demo bench lint
+.PHONY: venv test demo bench sweep lint
 
 venv: $(STAMP)
 
@@ -34,10 +34,14 @@ test: venv
 demo: venv
 	$(VENV)/bin/agno-sim --scenario paper70 --noise --out out/demo
 
+# Benchmarks are test/bench/bench_*.py; the tuning sweep (minutes) has its own target.
 bench: venv
-	@shopt -s nullglob; scripts=(test/bench/*.py); \
+	@shopt -s nullglob; scripts=(test/bench/bench_*.py); \
 	if [ $${#scripts[@]} -eq 0 ]; then echo "no bench scripts in test/bench/"; fi; \
 	for s in "$${scripts[@]}"; do echo "== $$s"; $(PY) "$$s" || exit $$?; done
+
+sweep: venv
+	$(PY) test/bench/sweep_estimators.py
 
 lint: venv
 	$(VENV)/bin/ruff check .

@@ -29,6 +29,9 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.11",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "admittance = agno_controller.admittance_node:main",
+            "controller = agno_controller.controller_node:main",
+        ],
     },
 )

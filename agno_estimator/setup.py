@@ -29,6 +29,10 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.11",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "estimator = agno_estimator.estimator_node:main",
+            "agno_estimator = agno_estimator.estimator_node:main_agno",
+            "ekf_estimator = agno_estimator.estimator_node:main_ekf",
+        ],
     },
 )

@@ -49,3 +49,23 @@ def test_bad_arguments():
         StampPairing("next")
     with pytest.raises(ValueError):
         StampPairing(timeout=0.0)
+
+
+def test_secondaries_ahead_of_their_primaries_are_kept():
+    p = StampPairing("same", timeout=1.0)
+    p.add_primary(0.00, "odom0", now=0.0)
+    p.add_secondary(0.00, "ref0")
+    p.ready(0.0)
+    for k in (2, 3, 1):  # references up to three steps ahead, out of order
+        p.add_secondary(k / 100, f"ref{k}")
+    for k in (1, 2, 3):
+        p.add_primary(k / 100, f"odom{k}", now=0.0)
+    assert [(x.primary, x.secondary, x.exact) for x in p.ready(0.0)] == [
+        ("odom1", "ref1", True), ("odom2", "ref2", True), ("odom3", "ref3", True)]
+
+
+def test_secondary_store_is_bounded():
+    p = StampPairing("same", timeout=1.0)
+    for k in range(500):
+        p.add_secondary(float(k), k)
+    assert len(p._secondary) <= StampPairing.max_keep

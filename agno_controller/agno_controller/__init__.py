@@ -1,8 +1,9 @@
 """agno_controller: ROS 2 (rclpy) admittance and controller nodes for agno.
 
-This package will hold the thin rclpy nodes for the admittance filter (reshaping the
-reference from the estimated external wrench) and the tracking controller with control
-allocation, built on the ROS-free core ``agno_msgs_free_pkg``.
+Thin rclpy nodes over the ROS-free core ``agno_msgs_free_pkg``:
 
-Skeleton for now: no nodes are defined yet.
+* ``admittance_node`` (console script ``admittance``): the wrench estimate moves the compliant reference.
+* ``controller_node`` (console script ``controller``): odometry + reference -> per-UAV commands.
+* ``conversions``: every message <-> array conversion of this package.
+* ``live``: rebuild core objects with new parameters keeping their state; ``node_support``: QoS, main().
 """

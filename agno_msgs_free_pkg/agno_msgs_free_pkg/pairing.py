@@ -35,6 +35,8 @@ class StampPairing:
     oldest primary with the latest secondary (counted in ``stale``), so nothing is dropped silently.
     """
 
+    max_keep = 64  # secondaries kept ahead of their primaries (a real-time publisher may run ahead)
+
     def __init__(self, mode: str = "same", timeout: float = 0.05, max_pending: int = 8) -> None:
         if mode not in ("same", "previous"):
             raise ValueError(f"StampPairing: mode must be 'same' or 'previous', got {mode!r}")
@@ -55,10 +57,14 @@ class StampPairing:
         self._secondary[stamp] = msg
         if self._latest is None or stamp >= self._latest[0]:
             self._latest = (stamp, msg)
-        # Keep only what a pending or future primary can still ask for.
-        horizon = self._pending[0][3] if self._pending and self._pending[0][3] is not None else self._latest[0]
-        for old in [s for s in self._secondary if s < horizon]:
-            del self._secondary[old]
+        # Keep what a pending or future primary can still ask for: nothing older than the oldest wanted
+        # stamp (pending) or than the last primary; and never more than max_keep samples.
+        wanted = [w for *_, w in self._pending if w is not None]
+        horizon = min(wanted) if wanted else self._last_primary
+        stale = sorted(s for s in self._secondary if horizon is not None and s < horizon)
+        stale += sorted(self._secondary)[:max(0, len(self._secondary) - len(stale) - self.max_keep)]
+        for old in stale:
+            self._secondary.pop(old, None)
 
     def add_primary(self, stamp: float, msg: Any, now: float) -> None:
         wanted = stamp if self.mode == "same" else self._last_primary

@@ -1,0 +1,267 @@
+"""``admittance`` node: the wrench estimate moves the compliant reference (core AdmittanceFilter, eq. 40).
+
+Topics (relative; all state topics reliable, keep-last 10, volatile: see ``node_support.STATE_QOS``):
+
+* sub ``wrench_estimate`` geometry_msgs/WrenchStamped, frame "world": force (N, world) and torque (N m,
+  world); the filter uses [f_x, f_y, f_z, m_z]. The launcher remaps it to the driving estimator's topic.
+  Estimates in any other frame are refused (counted, logged): they do not count as fresh.
+* sub ``desired`` geometry_msgs/PoseStamped, frame "world": eta_d = position + ZXY yaw, held at rest
+  (zero velocity/acceleration). Default, before any arrives: hold the start pose.
+* sub ``odom`` nav_msgs/Odometry: only the first message is used, as the start pose (workspace centre,
+  default eta_d), unless the parameter ``start_pose`` gives it. Estimates arriving before the start pose
+  is known are queued (up to 100) and processed in order once it is.
+* pub ``reference`` trajectory_msgs/MultiDOFJointTrajectory (``conversions.trajectory_from_reference``),
+  header.stamp = the stamp of the estimate it answers.
+* pub ``/diagnostics`` diagnostic_msgs/DiagnosticArray at ~1 Hz (wall clock).
+
+Per estimate stamped t: ``AdmittanceFilter.update(t, [f_x, f_y, f_z, m_z], desired)`` and publish; this is
+exactly the offline loop's ``filt.update(t, world_channels(est, eta_m[3:]))``. A non-finite estimate is a
+hold update. An estimate whose stamp is not newer than the last update (duplicate, late) is dropped
+and counted. Stale estimate: a timer at ``rate`` Hz on the node clock (sim time with use_sim_time)
+checks the age of the last estimate (node-clock time since it arrived); beyond ``estimate_timeout`` it
+runs hold updates (brake to rest at the acceleration limit) at t = now and publishes them stamped now.
+Nothing is published before the first estimate.
+
+Parameters: ``SPECS`` (one table); live changes rebuild the filter keeping the reference state.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from agno_estimator.parameters import ParameterSpec, ParameterTable
+from agno_msgs_free_pkg.admittance import AdmittanceConfig, AdmittanceFilter
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from .conversions import (
+    WORLD_FRAME,
+    desired_from_pose,
+    diagnostic_status,
+    odometry_to_state,
+    stamp_from_ns,
+    stamp_to_seconds,
+    trajectory_from_reference,
+    wrench_channels_from_msg,
+)
+from .live import rebuilt_admittance
+from .node_support import DIAGNOSTICS_PERIOD, STATE_QOS, run, steady_clock
+
+NODE_NAME = "admittance"
+MAX_EARLY_ESTIMATES = 100
+_D = AdmittanceConfig()
+_AXES = "(x, y, z, psi)"
+
+SPECS = (
+    ParameterSpec("mass", list(_D.mass), f"virtual mass M_a {_AXES}: kg, kg, kg, kg m^2; > 0"),
+    ParameterSpec("damping", list(_D.damping),
+                  f"virtual damping B_a {_AXES}: N s/m (x, y, z), N m s/rad (psi); >= 0"),
+    ParameterSpec("stiffness", list(_D.stiffness),
+                  f"virtual stiffness K_a {_AXES}: N/m (x, y, z), N m/rad (psi); >= 0"),
+    ParameterSpec("velocity_limit", list(_D.velocity_limit),
+                  f"reference velocity limit relative to eta_d {_AXES}: m/s, rad/s; > 0"),
+    ParameterSpec("acceleration_limit", list(_D.acceleration_limit),
+                  f"reference acceleration limit relative to eta_d {_AXES}: m/s^2, rad/s^2; > 0 "
+                  "(also the braking rate in hold)"),
+    ParameterSpec("workspace", [float(v) for v in _D.workspace],
+                  "half-widths (x, y, z) of the box around the start pose the reference stays in (m; .inf = none)"),
+    ParameterSpec("estimate_timeout", 0.1, "estimate age (s, node clock) after which the reference holds",
+                  range=(1e-3, 60.0)),
+    ParameterSpec("rate", 100.0, "stale-check timer rate (Hz, node clock); also the hold-update rate",
+                  range=(0.1, 1000.0)),
+    ParameterSpec("start_pose", [math.nan] * 4,
+                  "start pose [x, y, z, yaw] (m, rad) = workspace centre and default eta_d; "
+                  "all NaN = the first odometry on `odom`", read_only=True),
+)
+
+
+@dataclass(frozen=True)
+class AdmittanceSettings:
+    filter: AdmittanceConfig
+    estimate_timeout: float
+    rate: float
+    start_pose: tuple[float, float, float, float] | None  # None: from the first odometry
+
+
+def build_settings(values: dict) -> AdmittanceSettings:
+    """Parameter values -> settings; raises ValueError with the core's reason."""
+    config = AdmittanceConfig(**{name: tuple(float(v) for v in values[name]) for name in
+                                 ("mass", "damping", "stiffness", "velocity_limit", "acceleration_limit", "workspace")})
+    start = [float(v) for v in values["start_pose"]]
+    if len(start) != 4 or not (all(math.isnan(v) for v in start) or all(math.isfinite(v) for v in start)):
+        raise ValueError(f"start_pose must be 4 finite values [x, y, z, yaw] or all NaN, got {start}")
+    timeout, rate = float(values["estimate_timeout"]), float(values["rate"])
+    if not (timeout > 0 and rate > 0):
+        raise ValueError(f"estimate_timeout and rate must be > 0, got {timeout}, {rate}")
+    return AdmittanceSettings(config, timeout, rate, None if math.isnan(start[0]) else tuple(start))
+
+
+def start_eta(pose4) -> np.ndarray:
+    """[x, y, z, yaw] -> eta (phi = theta = 0)."""
+    x, y, z, yaw = pose4
+    return np.array([x, y, z, 0.0, 0.0, yaw], dtype=float)
+
+
+class AdmittanceNode(Node):
+    """See the module docstring. ``kwargs`` go to rclpy's Node (context=, parameter_overrides=, ...)."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.filter: AdmittanceFilter | None = None
+        self.settings: AdmittanceSettings | None = None
+        self._desired = None
+        self._early: deque[WrenchStamped] = deque()
+        self._last_t: float | None = None  # time of the last filter update (s)
+        self._last_arrival_ns: int | None = None  # node-clock time the last estimate arrived
+        self._stale_timer = None
+        self.holding = False
+        self.counts = dict.fromkeys(("estimates", "desired", "updates", "hold_updates", "non_finite",
+                                     "wrong_frame", "dropped_old", "dropped_early", "stale_checks"), 0)
+        self._pub = self.create_publisher(MultiDOFJointTrajectory, "reference", STATE_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.table = ParameterTable(self, SPECS, build_settings, self._apply)
+        if self.settings.start_pose is not None:
+            self.filter = AdmittanceFilter(self.settings.filter, start_eta(self.settings.start_pose))
+        self.create_subscription(WrenchStamped, "wrench_estimate", self._on_estimate, STATE_QOS)
+        self.create_subscription(PoseStamped, "desired", self._on_desired, STATE_QOS)
+        self.create_subscription(Odometry, "odom", self._on_odom, STATE_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady_clock())
+        self.get_logger().info(f"ready (start pose: "
+                               f"{'first odometry' if self.filter is None else self.settings.start_pose})")
+
+    # ----------------------------------------------------------------------------------- parameters
+
+    def _apply(self, settings: AdmittanceSettings) -> None:
+        old = self.settings
+        self.settings = settings
+        if self.filter is not None and settings.filter != self.filter.config:
+            self.filter = rebuilt_admittance(self.filter, settings.filter)
+        if old is None or settings.rate != old.rate:
+            if self._stale_timer is not None:
+                self.destroy_timer(self._stale_timer)
+            self._stale_timer = self.create_timer(1.0 / settings.rate, self._on_stale_timer)
+
+    # ----------------------------------------------------------------------------------- inputs
+
+    def _on_odom(self, msg: Odometry) -> None:
+        if self.filter is not None:
+            return
+        try:
+            _, eta, _ = odometry_to_state(msg)
+        except ValueError as err:
+            self.get_logger().warning(f"odometry not usable as start pose: {err}", throttle_duration_sec=1.0)
+            return
+        self.filter = AdmittanceFilter(self.settings.filter, eta)
+        self.get_logger().info(f"start pose from odometry: {np.round(eta[[0, 1, 2, 5]], 4).tolist()}")
+        while self._early:
+            self._process(self._early.popleft())
+
+    def _on_desired(self, msg: PoseStamped) -> None:
+        self.counts["desired"] += 1
+        if msg.header.frame_id != WORLD_FRAME:
+            self.get_logger().warning(f"desired pose in frame {msg.header.frame_id!r}, expected 'world'; ignored",
+                                      throttle_duration_sec=1.0)
+            return
+        try:
+            self._desired = desired_from_pose(msg)
+        except ValueError as err:
+            self.get_logger().warning(f"desired pose ignored: {err}", throttle_duration_sec=1.0)
+
+    def _on_estimate(self, msg: WrenchStamped) -> None:
+        self.counts["estimates"] += 1
+        if msg.header.frame_id != WORLD_FRAME:
+            # A body-frame estimate read as world would push the reference the wrong way: refuse it (the
+            # reference then holds once estimate_timeout passes without a usable estimate).
+            self.counts["wrong_frame"] += 1
+            self.get_logger().error(f"wrench estimate in frame {msg.header.frame_id!r} refused: the admittance needs "
+                                    "frame 'world' (estimator wrench_frame: world)", throttle_duration_sec=5.0)
+            return
+        self._last_arrival_ns = self.get_clock().now().nanoseconds
+        if self.filter is None:
+            if len(self._early) >= MAX_EARLY_ESTIMATES:
+                self._early.popleft()
+                self.counts["dropped_early"] += 1
+            self._early.append(msg)
+            return
+        self._process(msg)
+
+    def _process(self, msg: WrenchStamped) -> None:
+        t = stamp_to_seconds(msg.header.stamp)
+        if self._last_t is not None and t <= self._last_t:
+            self.counts["dropped_old"] += 1
+            self.get_logger().warning(f"estimate stamped {t:.6f} s is not newer than the reference ({self._last_t:.6f}"
+                                      " s); dropped", throttle_duration_sec=1.0)
+            return
+        wrench = wrench_channels_from_msg(msg)
+        finite = bool(np.all(np.isfinite(wrench)))
+        if not finite:
+            self.counts["non_finite"] += 1
+            self.get_logger().warning("non-finite wrench estimate: holding", throttle_duration_sec=1.0)
+        self.holding = not finite
+        self._update(t, wrench, hold=not finite, stamp=msg.header.stamp)
+
+    def _update(self, t: float, wrench, hold: bool, stamp) -> None:
+        ref = self.filter.update(t, wrench, self._desired, hold=hold)
+        self._last_t = t
+        self.counts["updates"] += 1
+        self.counts["hold_updates"] += int(hold)
+        self._pub.publish(trajectory_from_reference(ref, stamp))
+
+    def _on_stale_timer(self) -> None:
+        self.counts["stale_checks"] += 1
+        if self.filter is None or self._last_arrival_ns is None:
+            return
+        now = self.get_clock().now().nanoseconds
+        if (now - self._last_arrival_ns) / 1e9 <= self.settings.estimate_timeout:
+            return
+        stamp = stamp_from_ns(now)
+        t = stamp_to_seconds(stamp)  # the same rule as for estimate stamps
+        if self._last_t is not None and t <= self._last_t:
+            return  # clock not past the last update (e.g. estimates stamped ahead of this node's clock)
+        if not self.holding:
+            self.get_logger().warning(f"no wrench estimate for {(now - self._last_arrival_ns) / 1e9:.3f} s "
+                                      f"(> {self.settings.estimate_timeout} s): holding the reference")
+        else:
+            self.get_logger().warning("still holding: wrench estimate stale", throttle_duration_sec=2.0)
+        self.holding = True
+        self._update(t, np.zeros(4), hold=True, stamp=stamp)
+
+    # ----------------------------------------------------------------------------------- diagnostics
+
+    def estimate_age(self) -> float:
+        """s since the last estimate arrived (node clock); inf before the first."""
+        if self._last_arrival_ns is None:
+            return math.inf
+        return (self.get_clock().now().nanoseconds - self._last_arrival_ns) / 1e9
+
+    def _publish_diagnostics(self) -> None:
+        now = self.get_clock().now()
+        if self._last_arrival_ns is None:
+            level, message = DiagnosticStatus.WARN, "waiting for the first wrench estimate"
+        elif self.holding:
+            level, message = DiagnosticStatus.WARN, "holding (estimate stale or non-finite)"
+        else:
+            level, message = DiagnosticStatus.OK, "following the wrench estimate"
+        values = {"estimate_age_s": self.estimate_age(), "holding": self.holding,
+                  "start_pose_known": self.filter is not None, **self.counts}
+        if self.filter is not None:
+            ref = self.filter.reference()
+            values.update({"reference_xyz_psi": np.round(ref.eta[[0, 1, 2, 5]], 6).tolist()})
+        msg = DiagnosticArray()
+        msg.header.stamp = now.to_msg()
+        msg.status = [diagnostic_status(f"{self.get_name()}: admittance", level, message, values)]
+        self._diag_pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: AdmittanceNode(), args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

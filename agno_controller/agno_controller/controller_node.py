@@ -1,0 +1,255 @@
+"""``controller`` node: flight control + allocation (core FlightController, ControlAllocator).
+
+Topics (relative; state topics reliable, keep-last 10, volatile: see ``node_support.STATE_QOS``):
+
+* sub ``odom`` nav_msgs/Odometry (pose in world, twist in base_link; ``conversions.odometry_to_state``,
+  i.e. agno_estimator's; non-finite or non-unit-quaternion odometry is dropped and counted).
+* sub ``reference`` trajectory_msgs/MultiDOFJointTrajectory (``conversions.reference_from_trajectory``).
+* pub ``uav1/command``, ``uav2/command`` geometry_msgs/WrenchStamped, frames "uav1/base_link",
+  "uav2/base_link" (axes of base_link): force.z = T_qj (N), torque = tau_j (N m); header.stamp = the
+  odometry stamp.
+* pub ``control`` geometry_msgs/WrenchStamped, frame "base_link": the total [T, tau] actually applied,
+  ``allocator.total(RotorLimits(params).produced(u_q))`` (after allocation and rotor saturation); same stamp.
+* pub ``/diagnostics`` diagnostic_msgs/DiagnosticArray at ~1 Hz (wall clock).
+
+Pairing: odometry stamped t_k runs with the reference stamped t_k (core StampPairing, mode "same"). An
+odometry waits at most ``reference_timeout`` s of wall time for its reference, then runs with the latest
+reference (counted stale); before any reference has arrived it runs with Reference.hold(first eta).
+Odometry not newer than the last one is never run again: a duplicate of the last *answered* stamp (the
+lockstep simulator re-sends odom_k until it has both commands for t_k) is answered by re-publishing the very
+messages sent for it (so commands lost before the simulator's subscriptions matched cannot deadlock the
+run), any other repeat or older stamp is ignored; all are counted. Per pair:
+``u_q = allocator.allocate_within(controller.update(t_k, eta, eta_dot, ref))``.
+
+Parameters: ``SPECS`` (one table). A live change rebuilds the controller and allocator; the controller's
+running state (adapted disturbance, tilt command filter, last time) is carried over, not restarted.
+The vehicle model is ``VehicleParams()`` (Table I), the simulator's default.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from agno_estimator.parameters import ParameterSpec, ParameterTable
+from agno_msgs_free_pkg.allocation import ControlAllocator, RotorLimits
+from agno_msgs_free_pkg.control import AttitudeGains, FlightController, PositionGains, Reference
+from agno_msgs_free_pkg.model import VehicleParams
+from agno_msgs_free_pkg.pairing import StampPairing
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from .conversions import (
+    command_messages,
+    control_message,
+    diagnostic_status,
+    odometry_to_state,
+    reference_from_trajectory,
+    stamp_to_seconds,
+)
+from .live import rebuilt_controller
+from .node_support import DIAGNOSTICS_PERIOD, STATE_QOS, run, steady_clock
+
+NODE_NAME = "controller"
+_P, _A, _W = PositionGains(), AttitudeGains(), ControlAllocator().weights
+_XYZ, _RPY = "(x, y, z)", "(phi, theta, psi)"
+
+POSITION_NAMES = ("c1", "c2", "gamma", "sigma", "d_max", "max_tilt")
+ATTITUDE_NAMES = ("alpha", "beta", "g1", "g2", "k1", "k2", "rho", "filter_bandwidth", "max_angular_acceleration")
+VECTOR_NAMES = {"c1", "c2", "alpha", "beta", "k1", "k2", "max_angular_acceleration"}
+
+SPECS = (
+    ParameterSpec("c1", list(_P.c1), f"position gain c1 {_XYZ} (1/s); > 0"),
+    ParameterSpec("c2", list(_P.c2), f"position gain c2 {_XYZ} (1/s); > 0"),
+    ParameterSpec("gamma", _P.gamma, "disturbance adaptation rate gamma; > 0"),
+    ParameterSpec("sigma", _P.sigma, "adaptation leakage sigma (1/s); >= 0"),
+    ParameterSpec("d_max", _P.d_max, "bound on each adapted disturbance component (N); > 0"),
+    ParameterSpec("max_tilt", _P.max_tilt, "tilt limit of the commanded force (rad); in (0, pi/2)"),
+    ParameterSpec("alpha", list(_A.alpha), f"NFTSMC alpha {_RPY}; > 0"),
+    ParameterSpec("beta", list(_A.beta), f"NFTSMC beta {_RPY}; > 0"),
+    ParameterSpec("g1", _A.g1, "NFTSMC exponent g1; > g2"),
+    ParameterSpec("g2", _A.g2, "NFTSMC exponent g2; in (1, 2)"),
+    ParameterSpec("k1", list(_A.k1), f"NFTSMC reaching gain k1 {_RPY}; > 0"),
+    ParameterSpec("k2", list(_A.k2), f"NFTSMC reaching gain k2 {_RPY}; > 0"),
+    ParameterSpec("rho", _A.rho, "NFTSMC reaching exponent rho; in (0, 1)"),
+    ParameterSpec("filter_bandwidth", _A.filter_bandwidth, "tilt command filter natural frequency (rad/s); > 0"),
+    ParameterSpec("max_angular_acceleration", list(_A.max_angular_acceleration),
+                  f"bound on the commanded Euler accelerations {_RPY} (rad/s^2); > 0"),
+    ParameterSpec("weights", [float(w) for w in _W],
+                  "allocation weights d_ji (eq. 10), ordered like u_q [T_q1, tau_1 (3), T_q2, tau_2 (3)]; > 0"),
+    ParameterSpec("reference_timeout", 0.05,
+                  "wall time (s) an odometry waits for the reference of its stamp before using the latest",
+                  range=(1e-4, 10.0)),
+)
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerSettings:
+    position: PositionGains
+    attitude: AttitudeGains
+    allocator: ControlAllocator
+    reference_timeout: float
+
+
+def _value(name: str, values: dict):
+    v = values[name]
+    return tuple(float(x) for x in v) if name in VECTOR_NAMES else float(v)
+
+
+def build_settings(values: dict, params: VehicleParams = VehicleParams()) -> ControllerSettings:
+    """Parameter values -> settings; raises ValueError with the core's reason."""
+    position = PositionGains(**{n: _value(n, values) for n in POSITION_NAMES})
+    attitude = AttitudeGains(**{n: _value(n, values) for n in ATTITUDE_NAMES})
+    allocator = ControlAllocator(params, tuple(float(w) for w in values["weights"]))
+    timeout = float(values["reference_timeout"])
+    if not timeout > 0:
+        raise ValueError(f"reference_timeout must be > 0 s, got {timeout}")
+    return ControllerSettings(position, attitude, allocator, timeout)
+
+
+class ControllerNode(Node):
+    """See the module docstring. ``kwargs`` go to rclpy's Node (context=, parameter_overrides=, ...)."""
+
+    def __init__(self, params: VehicleParams = VehicleParams(), **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self.params = params
+        self.limits = RotorLimits(params)
+        self.controller: FlightController | None = None
+        self.settings: ControllerSettings | None = None
+        self.pairing: StampPairing | None = None
+        self._release_timer = None
+        self._first_eta: np.ndarray | None = None
+        self._last_odom_t: float | None = None
+        self.counts = dict.fromkeys(("odometry", "references", "duplicates", "reanswered", "out_of_order",
+                                     "bad_odometry", "bad_references", "updates"), 0)
+        self._answered: tuple[float, tuple] | None = None  # (stamp s, messages) of the last published answer
+        self.last = {"desired": np.full(4, math.nan), "commanded": np.full(4, math.nan),
+                     "scale": np.full(4, math.nan), "reference_exact": None}
+        self._pubs = (self.create_publisher(WrenchStamped, "uav1/command", STATE_QOS),
+                      self.create_publisher(WrenchStamped, "uav2/command", STATE_QOS))
+        self._control_pub = self.create_publisher(WrenchStamped, "control", STATE_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.table = ParameterTable(self, SPECS, lambda v: build_settings(v, params), self._apply)
+        self.create_subscription(Odometry, "odom", self._on_odom, STATE_QOS)
+        self.create_subscription(MultiDOFJointTrajectory, "reference", self._on_reference, STATE_QOS)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady_clock())
+        self.get_logger().info("ready")
+
+    # ----------------------------------------------------------------------------------- parameters
+
+    def _apply(self, settings: ControllerSettings) -> None:
+        old, self.settings = self.settings, settings
+        if self.controller is None:
+            self.controller = FlightController(self.params, settings.position, settings.attitude)
+        elif (settings.position, settings.attitude) != (self.controller.position_gains, self.controller.attitude_gains):
+            self.controller = rebuilt_controller(self.controller, settings.position, settings.attitude)
+        if self.pairing is None:
+            self.pairing = StampPairing("same", timeout=settings.reference_timeout)
+        self.pairing.timeout = settings.reference_timeout
+        if old is None or old.reference_timeout != settings.reference_timeout:
+            if self._release_timer is not None:
+                self.destroy_timer(self._release_timer)
+            period = min(0.01, max(1e-3, settings.reference_timeout / 5))
+            self._release_timer = self.create_timer(period, self._release, clock=steady_clock())
+
+    # ----------------------------------------------------------------------------------- inputs
+
+    def _on_odom(self, msg: Odometry) -> None:
+        self.counts["odometry"] += 1
+        t = stamp_to_seconds(msg.header.stamp)
+        if self._last_odom_t is not None and t <= self._last_odom_t:
+            key = "duplicates" if t == self._last_odom_t else "out_of_order"
+            self.counts[key] += 1
+            if key == "duplicates" and self._answered is not None and self._answered[0] == t:
+                self.counts["reanswered"] += 1
+                for pub, answer in zip((*self._pubs, self._control_pub), self._answered[1]):
+                    pub.publish(answer)
+            if key == "out_of_order":
+                self.get_logger().warning(f"odometry stamped {t:.6f} s is older than {self._last_odom_t:.6f} s; "
+                                          "ignored", throttle_duration_sec=1.0)
+            return
+        try:
+            _, eta, eta_dot = odometry_to_state(msg)
+        except ValueError as err:
+            self.counts["bad_odometry"] += 1
+            self.get_logger().warning(f"odometry ignored: {err}", throttle_duration_sec=1.0)
+            return
+        self._last_odom_t = t
+        if self._first_eta is None:
+            self._first_eta = eta
+        self.pairing.add_primary(t, (msg.header.stamp, eta, eta_dot), now=time.monotonic())
+        self._release()
+
+    def _on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+        self.counts["references"] += 1
+        try:
+            ref = reference_from_trajectory(msg)
+        except ValueError as err:
+            self.counts["bad_references"] += 1
+            self.get_logger().warning(f"reference ignored: {err}", throttle_duration_sec=1.0)
+            return
+        self.pairing.add_secondary(stamp_to_seconds(msg.header.stamp), ref)
+        self._release()
+
+    def _release(self) -> None:
+        for pair in self.pairing.ready(time.monotonic()):
+            if not pair.exact:
+                self.get_logger().warning(f"no reference stamped {pair.stamp:.6f} s within "
+                                          f"{self.settings.reference_timeout} s: using the latest",
+                                          throttle_duration_sec=1.0)
+            self._control(pair.stamp, *pair.primary, pair.secondary, pair.exact)
+
+    def _control(self, t: float, stamp, eta, eta_dot, ref: Reference | None, exact: bool) -> None:
+        if ref is None:
+            ref = Reference.hold(self._first_eta)
+        allocator = self.settings.allocator
+        desired = self.controller.update(t, eta, eta_dot, ref)
+        u_q = allocator.allocate_within(desired)
+        commanded = allocator.total(self.limits.produced(u_q))
+        answer = (*command_messages(u_q, stamp), control_message(commanded, stamp))
+        for pub, msg in zip((*self._pubs, self._control_pub), answer):
+            pub.publish(msg)
+        self._answered = (t, answer)
+        self.counts["updates"] += 1
+        allocated = allocator.total(u_q)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.where(np.abs(desired) > 1e-12, allocated / desired, 1.0)
+        self.last.update(desired=desired, commanded=commanded, scale=scale, reference_exact=exact)
+
+    # ----------------------------------------------------------------------------------- diagnostics
+
+    def _publish_diagnostics(self) -> None:
+        p = self.pairing
+        scale = self.last["scale"]
+        saturated = bool(np.nanmin(scale) < 1.0 - 1e-9) if np.any(np.isfinite(scale)) else False
+        if self.counts["updates"] == 0:
+            level, message = DiagnosticStatus.WARN, "waiting for odometry"
+        elif self.last["reference_exact"] is False:
+            level, message = DiagnosticStatus.WARN, "last reference was stale (no reference of the same stamp)"
+        elif saturated:
+            level, message = DiagnosticStatus.WARN, "allocation scaled the demand to keep rotors in range"
+        else:
+            level, message = DiagnosticStatus.OK, "tracking"
+        values = {"exact_pairs": p.exact, "stale_pairs": p.stale, "pending_odometry": p.pending, **self.counts,
+                  "last_thrust_desired_N": float(self.last["desired"][0]),
+                  "last_thrust_commanded_N": float(self.last["commanded"][0]),
+                  "last_torque_commanded_Nm": np.round(self.last["commanded"][1:], 6).tolist(),
+                  "allocation_scale_thrust_roll_pitch_yaw": np.round(scale, 6).tolist(),
+                  "adapted_disturbance_N": np.round(self.controller.disturbance, 6).tolist()}
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [diagnostic_status(f"{self.get_name()}: controller", level, message, values)]
+        self._diag_pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: ControllerNode(), args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,14 @@
+# agno admittance node (agno_controller/admittance_node.py). Table I defaults; per-channel arrays are
+# (x, y, z, psi). Write floats (1.0, not 1): integer arrays are a different ROS parameter type and are refused.
+/**:
+  ros__parameters:
+    mass: [0.95, 0.95, 0.95, 0.95]            # M_a: kg (x, y, z), kg m^2 (psi)
+    damping: [1.54, 1.54, 1.54, 1.54]         # B_a: N s/m, N m s/rad
+    stiffness: [0.0, 0.0, 0.0, 0.0]           # K_a: N/m, N m/rad
+    velocity_limit: [2.0, 2.0, 1.5, 0.6]      # m/s, rad/s, relative to eta_d
+    acceleration_limit: [3.0, 3.0, 3.0, 0.3]  # m/s^2, rad/s^2; also the braking rate in hold
+    estimate_timeout: 0.1                     # s (node clock) without an estimate -> hold
+    rate: 100.0                               # Hz, stale-check / hold-update timer (node clock)
+    # Not set here, defaults (written as .inf/.nan, which only the rcl --params-file parser reads as doubles):
+    # workspace: [2.0, 2.0, 1.0]              # half-widths (m) of the box around the start pose; default: none
+    # start_pose: [0.0, 0.0, 0.0, 0.0]        # [x, y, z, yaw] (m, rad); default: the first odometry on `odom`

@@ -1,0 +1,142 @@
+"""ROS messages <-> the core's arrays: the one conversions module of agno_estimator (no numerics of its own).
+
+Conventions (see agno_msgs_free_pkg.model):
+
+* ``nav_msgs/Odometry`` per REP-105: pose in the world frame (ENU), twist in the body frame
+  (``child_frame_id``, base_link, FLU). The core's ``eta = [x, y, z, phi, theta, psi]`` (ZXY Euler) and
+  ``eta_dot`` (world velocity, Euler *rates*) come from :func:`model.eta_from_pose_twist`.
+* geometry_msgs quaternions are ``(x, y, z, w)``; the core's are ``[w, x, y, z]``.
+* Control ``geometry_msgs/WrenchStamped`` in base_link: total thrust along body z in ``force.z`` and the
+  body torques, so ``u = [force.z, torque.x, torque.y, torque.z]`` (force.x/y are not inputs of the model).
+* An estimate ``[f_ex (world, N), M_ex (body, N m)]`` is published either in ``world`` (force as is,
+  torque ``R M_body``) or in ``body`` = base_link (force ``R^T f``, torque as is), R = R(xi) body -> world.
+* Stamps: integer nanoseconds are the exact key (pairing, duplicate detection); float seconds
+  ``sec + nanosec / 1e9`` are what the core's ``t`` gets.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from agno_msgs_free_pkg.model import eta_from_pose_twist, pose_twist_from_eta, rotation_matrix
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+
+WORLD_FRAME = "world"
+BODY_FRAME = "base_link"
+WRENCH_FRAMES = {"world": WORLD_FRAME, "body": BODY_FRAME}  # wrench_frame parameter -> header.frame_id
+# |q| may differ from 1 by this much (float32 sources, rounding) before the pose is rejected; it is then
+# normalized.
+QUATERNION_NORM_TOLERANCE = 1e-3
+
+_NS = 1_000_000_000
+
+
+# --------------------------------------------------------------------------- stamps
+
+def stamp_to_ns(stamp: Time) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds (exact)."""
+    return stamp.sec * _NS + stamp.nanosec
+
+
+def stamp_to_seconds(stamp: Time) -> float:
+    """builtin_interfaces/Time -> float seconds, the core's t."""
+    return stamp.sec + stamp.nanosec / 1e9
+
+
+def stamp_from_ns(ns: int) -> Time:
+    """Integer nanoseconds -> builtin_interfaces/Time."""
+    sec, nanosec = divmod(int(ns), _NS)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def stamp_from_seconds(t: float) -> Time:
+    """Float seconds -> builtin_interfaces/Time, rounded to the nearest nanosecond (k * 0.01 -> exact ms)."""
+    return stamp_from_ns(round(t * _NS))
+
+
+# --------------------------------------------------------------------------- odometry
+
+def odometry_to_state(msg: Odometry) -> tuple[float, np.ndarray, np.ndarray]:
+    """(t [s], eta (6,), eta_dot (6,)) of an Odometry message.
+
+    Raises ValueError for non-finite fields or a quaternion whose norm is not 1 (within
+    QUATERNION_NORM_TOLERANCE; a near-unit one is normalized).
+    """
+    pose, twist = msg.pose.pose, msg.twist.twist
+    p, o, v, w = pose.position, pose.orientation, twist.linear, twist.angular
+    values = (p.x, p.y, p.z, o.x, o.y, o.z, o.w, v.x, v.y, v.z, w.x, w.y, w.z)
+    if not math.isfinite(sum(values)):
+        raise ValueError("odometry: non-finite pose or twist")
+    norm = math.sqrt(o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z)
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        raise ValueError(f"odometry: orientation is not a unit quaternion (|q| = {norm:.6g})")
+    quaternion = (o.w / norm, o.x / norm, o.y / norm, o.z / norm)  # core order [w, x, y, z]
+    eta, eta_dot = eta_from_pose_twist((p.x, p.y, p.z), quaternion, (v.x, v.y, v.z), (w.x, w.y, w.z))
+    return stamp_to_seconds(msg.header.stamp), eta, eta_dot
+
+
+def odometry_from_state(stamp: Time, eta, eta_dot, frame_id: str = WORLD_FRAME,
+                        child_frame_id: str = BODY_FRAME) -> Odometry:
+    """Inverse of :func:`odometry_to_state` (via model.pose_twist_from_eta): pose in frame_id, twist in
+    child_frame_id (REP-105). Covariances are left zero."""
+    position, q, v_body, omega_body = pose_twist_from_eta(eta, eta_dot)
+    msg = Odometry()
+    msg.header.stamp, msg.header.frame_id, msg.child_frame_id = stamp, frame_id, child_frame_id
+    pose, twist = msg.pose.pose, msg.twist.twist
+    pose.position.x, pose.position.y, pose.position.z = (float(x) for x in position)
+    o = pose.orientation
+    o.w, o.x, o.y, o.z = (float(x) for x in q)
+    twist.linear.x, twist.linear.y, twist.linear.z = (float(x) for x in v_body)
+    twist.angular.x, twist.angular.y, twist.angular.z = (float(x) for x in omega_body)
+    return msg
+
+
+# --------------------------------------------------------------------------- control input
+
+def control_to_input(msg: WrenchStamped) -> np.ndarray:
+    """u = [T, tau_x, tau_y, tau_z] = [force.z, torque.x, torque.y, torque.z] (base_link). Not validated:
+    the core's update rejects non-finite inputs."""
+    f, tau = msg.wrench.force, msg.wrench.torque
+    return np.array([f.z, tau.x, tau.y, tau.z], dtype=float)
+
+
+def input_to_control(stamp: Time, u, frame_id: str = BODY_FRAME) -> WrenchStamped:
+    """Inverse of :func:`control_to_input` (force.x = force.y = 0)."""
+    thrust, tau_x, tau_y, tau_z = (float(x) for x in u)
+    msg = WrenchStamped()
+    msg.header.stamp, msg.header.frame_id = stamp, frame_id
+    msg.wrench.force.z = thrust
+    msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = tau_x, tau_y, tau_z
+    return msg
+
+
+# --------------------------------------------------------------------------- estimate
+
+def wrench_vectors(wrench, xi, frame: str) -> tuple[np.ndarray, np.ndarray]:
+    """(force, torque) of an estimate [f world, M body] at attitude xi, expressed in frame 'world' or 'body'."""
+    wrench = np.asarray(wrench, dtype=float)
+    rot = rotation_matrix(xi)
+    if frame == "world":
+        return wrench[:3], rot @ wrench[3:]
+    if frame == "body":
+        return rot.T @ wrench[:3], wrench[3:]
+    raise ValueError(f"wrench frame must be one of {sorted(WRENCH_FRAMES)}, got {frame!r}")
+
+
+def wrench_to_msg(stamp: Time, wrench, xi, frame: str = "world") -> WrenchStamped:
+    """WrenchStamped of an estimate [f world, M body] at attitude xi in frame 'world' (frame_id world) or
+    'body' (frame_id base_link); header.stamp = stamp."""
+    return fill_wrench_msg(WrenchStamped(), stamp, wrench, xi, frame)
+
+
+def fill_wrench_msg(msg: WrenchStamped, stamp: Time, wrench, xi, frame: str = "world") -> WrenchStamped:
+    """:func:`wrench_to_msg` into an existing message (a node may reuse one: publish() serializes at once)."""
+    force, torque = wrench_vectors(wrench, xi, frame)
+    msg.header.stamp, msg.header.frame_id = stamp, WRENCH_FRAMES[frame]
+    f, tau = msg.wrench.force, msg.wrench.torque
+    f.x, f.y, f.z = force.tolist()
+    tau.x, tau.y, tau.z = torque.tolist()
+    return msg

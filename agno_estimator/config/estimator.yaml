@@ -1,0 +1,23 @@
+# Parameters of agno_estimator's EstimatorNode (estimator_node.parameter_specs is the full table).
+# `/**` applies to every node in any namespace; the per-node sections below (any namespace) add to it.
+# Options left out keep the chosen estimator's preset; array options may also be given as [] ("not set").
+/**:
+  ros__parameters:
+    wrench_frame: world        # 'world' (frame_id world) | 'body' (frame_id base_link)
+    dt: 0.01                   # s, nominal sample period
+    control_timeout: 0.05      # s wall: odometry waits this long for its control, then uses the latest
+
+/**/agno_estimator:
+  ros__parameters:
+    # Table I gains (eq. 39). Also: kappa_rate_compensation, semi_implicit (bool); bandwidth,
+    # output_filter (6 values, rad/s).
+    k0: 0.78
+    k1: 0.3
+    k2: 0.35
+
+/**/ekf_estimator:
+  ros__parameters:
+    estimator: ekf
+    # Noise settings, 1 (all channels) or 6 values each; left out = EkfConfig defaults, e.g.
+    # q_wrench: [50.0, 50.0, 50.0, 5.0, 5.0, 5.0]
+    # Also: q_eta, q_eta_dot, r_eta, r_eta_dot, p0_wrench.
