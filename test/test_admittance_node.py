@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 from agno_controller.admittance_node import SPECS, AdmittanceNode
-from agno_controller.live import rebuilt_admittance
 from agno_controller.node_support import STATE_QOS
 from agno_msgs_free_pkg.admittance import AdmittanceConfig, AdmittanceFilter
 from agno_msgs_free_pkg.model import pose_twist_from_eta
@@ -250,7 +249,7 @@ def test_parameter_refusal_and_live_change():
                 assert result.successful, result.reason
                 new = AdmittanceConfig(mass=(2.0, 2.0, 2.0, 0.2), damping=(4.0, 4.0, 4.0, 0.5))
                 assert node.filter.config == new
-                carried = rebuilt_admittance(filt, new)
+                carried = filt.with_config(new)
                 assert carried.reference().eta.tolist() == filt.reference().eta.tolist()
                 assert carried.reference().eta_dot.tolist() == filt.reference().eta_dot.tolist()
                 filt = carried

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from agno_controller.controller_node import SPECS, ControllerNode
-from agno_controller.live import rebuilt_controller
 from agno_controller.node_support import STATE_QOS
 from agno_msgs_free_pkg.allocation import ControlAllocator, RotorLimits
 from agno_msgs_free_pkg.control import AttitudeGains, FlightController, PositionGains, Reference
@@ -276,7 +275,7 @@ def test_parameter_refusal_and_live_change():
                 # The adapted state is carried over, not restarted.
                 assert node.controller.disturbance.tolist() == direct.controller.disturbance.tolist()
                 assert node.controller.disturbance.any()
-                direct = Direct(rebuilt_controller(direct.controller, position, attitude),
+                direct = Direct(direct.controller.with_gains(position, attitude),
                                 ControlAllocator(weights=tuple(weights)))
             odom, ref = random_odometry(rng, k), random_reference(rng, k)
             send(executor, node, peer, "reference", ref)

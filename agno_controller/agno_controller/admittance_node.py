@@ -50,7 +50,6 @@ from .conversions import (
     trajectory_from_reference,
     wrench_channels_from_msg,
 )
-from .live import rebuilt_admittance
 from .node_support import DIAGNOSTICS_PERIOD, STATE_QOS, run, steady_clock
 
 NODE_NAME = "admittance"
@@ -141,7 +140,7 @@ class AdmittanceNode(Node):
         old = self.settings
         self.settings = settings
         if self.filter is not None and settings.filter != self.filter.config:
-            self.filter = rebuilt_admittance(self.filter, settings.filter)
+            self.filter = self.filter.with_config(settings.filter)
         if old is None or settings.rate != old.rate:
             if self._stale_timer is not None:
                 self.destroy_timer(self._stale_timer)

@@ -52,7 +52,6 @@ from .conversions import (
     reference_from_trajectory,
     stamp_to_seconds,
 )
-from .live import rebuilt_controller
 from .node_support import DIAGNOSTICS_PERIOD, STATE_QOS, run, steady_clock
 
 NODE_NAME = "controller"
@@ -147,7 +146,7 @@ class ControllerNode(Node):
         if self.controller is None:
             self.controller = FlightController(self.params, settings.position, settings.attitude)
         elif (settings.position, settings.attitude) != (self.controller.position_gains, self.controller.attitude_gains):
-            self.controller = rebuilt_controller(self.controller, settings.position, settings.attitude)
+            self.controller = self.controller.with_gains(settings.position, settings.attitude)
         if self.pairing is None:
             self.pairing = StampPairing("same", timeout=settings.reference_timeout)
         self.pairing.timeout = settings.reference_timeout

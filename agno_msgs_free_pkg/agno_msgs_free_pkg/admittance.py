@@ -79,6 +79,13 @@ class AdmittanceFilter:
         self._acc = [0.0] * 4
         self._t: float | None = None
 
+    def with_config(self, config: AdmittanceConfig) -> AdmittanceFilter:
+        """A filter with ``config`` that continues this one's reference (start pose, state, time)."""
+        new = AdmittanceFilter(config)
+        new._start, new._pos, new._vel, new._acc = list(self._start), list(self._pos), list(self._vel), list(self._acc)
+        new._t = self._t
+        return new
+
     def update(self, t: float, wrench, desired: Reference | None = None, hold: bool = False) -> Reference:
         """Advance to time t (s) with the estimate wrench = [f_x, f_y, f_z, m_z] (world, N, N m).
 

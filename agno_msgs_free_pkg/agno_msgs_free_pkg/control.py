@@ -137,6 +137,15 @@ class FlightController:
         self._tilt: list | None = None  # command filter state [phi, theta, phi_dot, theta_dot]
         self._t: float | None = None
 
+    def with_gains(self, position: PositionGains, attitude: AttitudeGains) -> FlightController:
+        """A controller with new gains that continues this one's state: the adapted disturbance (re-clipped to
+        the new d_max on its next update), the tilt command filter and the last update time."""
+        new = FlightController(self.params, position, attitude)
+        new.disturbance = self.disturbance.copy()
+        new._tilt = None if self._tilt is None else list(self._tilt)
+        new._t = self._t
+        return new
+
     def update(self, t: float, eta: np.ndarray, eta_dot: np.ndarray, ref: Reference) -> np.ndarray:
         dt = 0.0 if self._t is None else max(0.0, t - self._t)
         self._t = t

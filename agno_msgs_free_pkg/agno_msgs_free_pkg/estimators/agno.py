@@ -66,7 +66,8 @@ class AgnoConfig:
                 bound = "> 0" if positive else ">= 0"
                 raise ValueError(f"AgnoConfig: {name} must be 6 finite values {bound} rad/s, got {value}")
             object.__setattr__(self, name, tuple(float(v) for v in arr))
-        if self.damping is not None and (self.bandwidth is None or not (math.isfinite(self.damping) and self.damping > 0)):
+        damping_ok = self.damping is None or (math.isfinite(self.damping) and self.damping > 0)
+        if not damping_ok or (self.damping is not None and self.bandwidth is None):
             raise ValueError(f"AgnoConfig: damping needs a bandwidth and must be finite and > 0, got {self.damping}")
 
 
