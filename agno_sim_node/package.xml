@@ -10,6 +10,7 @@
   <buildtool_depend>python3-setuptools</buildtool_depend>
 
   <exec_depend>agno_msgs_free_pkg</exec_depend>
+  <exec_depend>agno_estimator</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -29,6 +29,8 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.11",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "plant_sim = agno_sim_node.plant_sim:main",
+        ],
     },
 )

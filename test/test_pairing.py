@@ -1,7 +1,6 @@
 """StampPairing: exact pairs in any arrival order, timeout release, bounded queue."""
 
 import pytest
-
 from agno_msgs_free_pkg.pairing import StampPairing
 
 

@@ -1,12 +1,11 @@
 """ParameterTable on a real rclpy node: descriptors, refusal with the core's reason, live apply."""
 
 import pytest
+from agno_estimator.parameters import ParameterSpec, ParameterTable
+from agno_msgs_free_pkg.estimators import AgnoConfig
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from ros_helpers import ros_context
-
-from agno_estimator.parameters import ParameterSpec, ParameterTable
-from agno_msgs_free_pkg.estimators import AgnoConfig
 
 SPECS = [ParameterSpec("k0", 0.78, "minimum gain", range=(0.0, 1e3)),
          ParameterSpec("bandwidth", [4.0] * 6, "per-channel bandwidth (rad/s)"),

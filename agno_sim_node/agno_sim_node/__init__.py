@@ -1,8 +1,8 @@
 """agno_sim_node: ROS 2 (rclpy) plant simulator node for agno.
 
-This package will hold the thin rclpy node that steps the multirotor plant of the ROS-free
-core (``agno_msgs_free_pkg.plant``) in simulated time, consumes actuator commands, applies
-scenario disturbances and publishes the vehicle state, ground truth and /clock.
-
-Skeleton for now: no nodes are defined yet.
+* :mod:`agno_sim_node.plant_sim` -- ``PlantSimNode`` / console script ``plant_sim``: steps the plant of the
+  ROS-free core (``agno_msgs_free_pkg.plant``) in simulated time (lockstep or real time), consumes the two
+  per-UAV commands, applies the scenario's human wrench and publishes /clock, odom and wrench/truth.
+* :mod:`agno_sim_node.runner` -- the ROS-free stepping (order of ``simulation.run_closed_loop``).
+* :mod:`agno_sim_node.conversions` -- message <-> array conversions.
 """
