@@ -14,10 +14,11 @@ from .agno import AdaptiveGainObserver, AgnoConfig
 from .base import WrenchEstimator
 from .ekf import EkfConfig, ExtendedKalmanFilter
 
-# Our tuned AGNO-family preset (test/bench/sweep_estimators.py, tuned on noisy paper70 seeds 1-2):
-# momentum form with per-channel bandwidth (x, y, z, phi, theta, psi; rad/s), integral action with
-# damping 0.5 (0.4 scores 1% better but overshoots a step by 25% instead of 16%), output low-pass.
-TUNED = dict(bandwidth=(9.51, 9.51, 5.66, 4.76, 4.76, 4.76), damping=0.5,
+# Our tuned AGNO-family preset (test/bench/sweep_estimators.py, tuned on noisy paper70 seeds 1-2): momentum
+# form with per-channel bandwidth (x, y, z, phi, theta, psi; rad/s), integral action, output low-pass (rad/s).
+# Damping 0.5 rather than the sweep's 0.4: a 1 N step overshoots 17-18 % instead of 22-23 %, for <= 0.7 %
+# RMSE on the tuning seeds; the bandwidths are the sweep's best at damping 0.5.
+TUNED = dict(bandwidth=(8.0, 8.0, 5.66, 4.76, 4.76, 4.76), damping=0.5,
              output_filter=(11.31, 11.31, 6.73, 5.66, 5.66, 5.66))
 
 _Factory = Callable[..., WrenchEstimator]
