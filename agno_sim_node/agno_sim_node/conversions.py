@@ -1,0 +1,166 @@
+"""Message <-> array conversions of agno_sim_node (the package's only conversions module).
+
+No physics here: pose/twist come from the core's :func:`agno_msgs_free_pkg.model.pose_twist_from_eta`
+(and back through :func:`~agno_msgs_free_pkg.model.eta_from_pose_twist`); this module only fills and
+reads message fields.
+
+Conventions
+-----------
+* Stamps are integer nanoseconds of simulated time (``builtin_interfaces/Time`` sec + nanosec); the node
+  compares stamps as integers, never as floats.
+* Quaternions: the core uses [w, x, y, z]; ``geometry_msgs/Quaternion`` stores x, y, z, w.
+* Odometry per REP-105: pose of ``base_link`` in ``world``; twist in ``base_link`` (linear = R^T v_world,
+  angular = body rate omega = Theta(xi) xi_dot).
+* Per-UAV command (``geometry_msgs/WrenchStamped``): force.z = thrust T_qj (N) along the common body z,
+  torque = tau_j (N m) in body axes; force.x and force.y are not actuated and are ignored.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+from agno_msgs_free_pkg.model import eta_from_pose_twist, euler_rate_matrix, pose_twist_from_eta
+from agno_msgs_free_pkg.scenarios import MeasurementNoise
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+
+NS_PER_S = 1_000_000_000
+WORLD_FRAME = "world"
+BODY_FRAME = "base_link"
+
+
+# --------------------------------------------------------------------------- time
+
+def time_from_ns(ns: int) -> Time:
+    """builtin_interfaces/Time of a non-negative integer number of nanoseconds."""
+    ns = int(ns)
+    if ns < 0:
+        raise ValueError(f"time_from_ns: stamps must be >= 0 ns, got {ns}")
+    sec, nanosec = divmod(ns, NS_PER_S)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def ns_from_time(stamp: Time) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time (exact)."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def seconds_from_time(stamp: Time) -> float:
+    """Seconds (float) of a builtin_interfaces/Time: sec + nanosec / 1e9 (agno_estimator's convention)."""
+    return int(stamp.sec) + int(stamp.nanosec) / NS_PER_S
+
+
+def clock_msg(ns: int) -> Clock:
+    return Clock(clock=time_from_ns(ns))
+
+
+# --------------------------------------------------------------------------- odometry
+
+def pose_covariance(noise: MeasurementNoise | None) -> list[float]:
+    """Row-major 6x6 of (x, y, z, rot x, rot y, rot z): diag(sigma_p^2 x3, sigma_att^2 x3); zeros for the
+    exact (noise-free) state."""
+    if noise is None:
+        return [0.0] * 36
+    return np.diag(np.repeat([noise.position ** 2, noise.attitude ** 2], 3)).reshape(36).tolist()
+
+
+def twist_covariance(noise: MeasurementNoise | None, xi) -> list[float]:
+    """Row-major 6x6 of the body twist: linear sigma_v^2 I (rotation-invariant), angular
+    Theta(xi) diag(sigma_rate^2) Theta(xi)^T (omega = Theta xi_dot); zeros for the exact state."""
+    if noise is None:
+        return [0.0] * 36
+    cov = np.zeros((6, 6))
+    cov[:3, :3] = noise.velocity ** 2 * np.eye(3)
+    theta = euler_rate_matrix(np.asarray(xi, dtype=float))
+    angular = noise.euler_rate ** 2 * (theta @ theta.T)
+    cov[3:, 3:] = 0.5 * (angular + angular.T)  # exactly symmetric
+    return cov.reshape(36).tolist()
+
+
+def odometry_msg(stamp_ns: int, eta, eta_dot, noise: MeasurementNoise | None = None,
+                 frame_id: str = WORLD_FRAME, child_frame_id: str = BODY_FRAME) -> Odometry:
+    """nav_msgs/Odometry of (eta, eta_dot); ``noise`` (the model the values were drawn with, or None for the
+    true state) fills the covariances."""
+    position, quaternion, v_body, omega_body = pose_twist_from_eta(eta, eta_dot)
+    msg = Odometry()
+    msg.header.stamp = time_from_ns(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.child_frame_id = child_frame_id
+    pose = msg.pose.pose
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in position)
+    w, x, y, z = (float(v) for v in quaternion)
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = x, y, z, w
+    twist = msg.twist.twist
+    twist.linear.x, twist.linear.y, twist.linear.z = (float(v) for v in v_body)
+    twist.angular.x, twist.angular.y, twist.angular.z = (float(v) for v in omega_body)
+    msg.pose.covariance = pose_covariance(noise)
+    msg.twist.covariance = twist_covariance(noise, np.asarray(eta, dtype=float)[3:])
+    return msg
+
+
+def pose_twist_from_odometry(msg: Odometry) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(position, quaternion [w, x, y, z], v_body, omega_body) as arrays."""
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    return (np.array([p.x, p.y, p.z]), np.array([q.w, q.x, q.y, q.z]), np.array([lin.x, lin.y, lin.z]),
+            np.array([ang.x, ang.y, ang.z]))
+
+
+def eta_from_odometry(msg: Odometry) -> tuple[np.ndarray, np.ndarray]:
+    """(eta, eta_dot) of an Odometry message (inverse of :func:`odometry_msg`, via the core)."""
+    return eta_from_pose_twist(*pose_twist_from_odometry(msg))
+
+
+# --------------------------------------------------------------------------- wrenches
+
+def wrench_stamped_msg(stamp_ns: int, frame_id: str, force, torque) -> WrenchStamped:
+    msg = WrenchStamped()
+    msg.header.stamp = time_from_ns(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(v) for v in force)
+    msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(v) for v in torque)
+    return msg
+
+
+def truth_msg(stamp_ns: int, wrench_world) -> WrenchStamped:
+    """wrench/truth: [f (N), torque (N m)], both in the world frame."""
+    w = np.asarray(wrench_world, dtype=float)
+    if w.shape != (6,):
+        raise ValueError(f"truth_msg: expected [f, torque] (6,), got shape {w.shape}")
+    return wrench_stamped_msg(stamp_ns, WORLD_FRAME, w[:3], w[3:])
+
+
+def wrench_from_msg(msg: WrenchStamped) -> np.ndarray:
+    """[force, torque] (6,) of a WrenchStamped, in its own frame."""
+    f, m = msg.wrench.force, msg.wrench.torque
+    return np.array([f.x, f.y, f.z, m.x, m.y, m.z])
+
+
+def command_msg(stamp_ns: int, frame_id: str, command) -> WrenchStamped:
+    """Per-UAV command [T_qj (N), tau_j (N m)] -> WrenchStamped (force.z = T, torque = tau)."""
+    c = np.asarray(command, dtype=float)
+    if c.shape != (4,):
+        raise ValueError(f"command_msg: expected [T, tau_x, tau_y, tau_z] (4,), got shape {c.shape}")
+    return wrench_stamped_msg(stamp_ns, frame_id, (0.0, 0.0, c[0]), c[1:])
+
+
+def command_from_msg(msg: WrenchStamped) -> np.ndarray:
+    """[T_qj, tau_x, tau_y, tau_z] (4,) of a per-UAV command (force.x/y ignored)."""
+    m = msg.wrench.torque
+    return np.array([msg.wrench.force.z, m.x, m.y, m.z])
+
+
+# --------------------------------------------------------------------------- diagnostics
+
+def diagnostic_array(stamp_ns: int, name: str, hardware_id: str, level: bytes, message: str,
+                     values: Mapping[str, object]) -> DiagnosticArray:
+    """One DiagnosticStatus (level: DiagnosticStatus.OK/WARN/ERROR/STALE); values rendered with str()."""
+    status = DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+                              values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = time_from_ns(stamp_ns)
+    return msg

@@ -1,0 +1,277 @@
+"""``agno-launch``: start the whole agno system, one process per node, and score it from the topics.
+
+    agno-launch [--scenario paper70] [--no-noise] [--seed 0] [--real-time [--real-time-factor 1]]
+                [--duration S] [--namespace /agno] [--estimators agno,ekf,...] [--driver agno] [--out DIR]
+
+Processes: plant_sim (agno_sim_node), one estimator per name (agno_estimator; node "<name>_estimator",
+publishing wrench/<name>), admittance (its wrench_estimate remapped to wrench/<driver>) and controller
+(agno_controller), each with its package's YAML file, in one namespace, use_sim_time on everything but
+the simulator (which owns /clock). Logs are forwarded with a ``[node]`` prefix. The simulator exits when the
+scenario (or --duration) is done; then every other node is stopped with SIGINT (SIGTERM, SIGKILL after a
+grace period). Ctrl-C / SIGTERM to the launcher does the same. Exit status: 0 if every node ended cleanly,
+1 if any node died before the end.
+
+A monitor node inside the launcher subscribes wrench/truth and every wrench/<name>, pairs them by stamp,
+prints the RMSE table (f_x, f_y, f_z world N; m_z about world z N m) and with --out writes metrics.json in
+the schema of ``agno-sim``; us_per_step is the estimator node's mean update cost from /diagnostics.
+DDS discovery stays on this machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from agno_msgs_free_pkg.estimators import available_estimators
+from agno_msgs_free_pkg.metrics import format_table, metrics_table
+from agno_msgs_free_pkg.scenarios import SCENARIOS
+
+GRACE_S = 5.0
+
+
+def config_file(package: str, name: str) -> Path:
+    """The installed YAML of ``package`` (ament index), or the source tree's when installed editable."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        try:
+            path = Path(get_package_share_directory(package)) / "config" / name
+            if path.is_file():
+                return path
+        except PackageNotFoundError:
+            pass
+    except ImportError:
+        pass
+    module = __import__(package)
+    path = Path(module.__file__).resolve().parent.parent / "config" / name
+    if not path.is_file():
+        raise FileNotFoundError(f"no config/{name} for package {package}")
+    return path
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    process: subprocess.Popen | None = None
+    stopping: bool = False
+    threads: list[threading.Thread] = field(default_factory=list)
+
+
+def _ros_args(node: str, namespace: str, params: list[Path], overrides: dict, remaps: dict) -> list[str]:
+    args = ["--ros-args", "-r", f"__node:={node}", "-r", f"__ns:={namespace}"]
+    for path in params:
+        args += ["--params-file", str(path)]
+    for key, value in overrides.items():
+        text = str(value).lower() if isinstance(value, bool) else str(value)
+        args += ["-p", f"{key}:={text}"]
+    for src, dst in remaps.items():
+        args += ["-r", f"{src}:={dst}"]
+    return args
+
+
+def plan(args: argparse.Namespace) -> list[Child]:
+    """The processes to start, in start order (the simulator last, so subscribers are up first)."""
+    bindir = Path(sys.executable).parent
+    sim_overrides = {"scenario": args.scenario, "noise": args.noise, "seed": args.seed, "lockstep": args.lockstep,
+                     "real_time_factor": args.real_time_factor}
+    if args.duration is not None:
+        sim_overrides["duration"] = float(args.duration)
+    children = []
+    for name in args.estimators:
+        children.append(Child(f"{name}_estimator", [str(bindir / "estimator"), *_ros_args(
+            f"{name}_estimator", args.namespace, [config_file("agno_estimator", "estimator.yaml")],
+            {"estimator": name, "use_sim_time": True}, {})]))
+    children.append(Child("admittance", [str(bindir / "admittance"), *_ros_args(
+        "admittance", args.namespace, [config_file("agno_controller", "admittance.yaml")], {"use_sim_time": True},
+        {"wrench_estimate": f"wrench/{args.driver}"})]))
+    children.append(Child("controller", [str(bindir / "controller"), *_ros_args(
+        "controller", args.namespace, [config_file("agno_controller", "controller.yaml")], {"use_sim_time": True},
+        {})]))
+    children.append(Child("plant_sim", [str(bindir / "plant_sim"), *_ros_args(
+        "plant_sim", args.namespace, [config_file("agno_sim_node", "plant_sim.yaml")], sim_overrides, {})]))
+    return children
+
+
+def _forward(child: Child, stream, out) -> None:
+    for line in iter(stream.readline, ""):
+        out.write(f"[{child.name}] {line}")
+        out.flush()
+    stream.close()
+
+
+def start(child: Child, env: dict) -> None:
+    # A new session per child: stop() signals the whole group, so nothing a node spawned outlives us.
+    child.process = subprocess.Popen(child.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True, bufsize=1, start_new_session=True)
+    for stream, out in ((child.process.stdout, sys.stdout), (child.process.stderr, sys.stderr)):
+        thread = threading.Thread(target=_forward, args=(child, stream, out), daemon=True)
+        thread.start()
+        child.threads.append(thread)
+
+
+def stop(children: list[Child]) -> None:
+    """SIGINT every running child's process group, then SIGTERM and SIGKILL after grace periods."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        alive = [c for c in children if c.process is not None and c.process.poll() is None]
+        if not alive:
+            break
+        for c in alive:
+            c.stopping = True
+            try:
+                os.killpg(c.process.pid, sig)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + GRACE_S
+        while time.monotonic() < deadline and any(c.process.poll() is None for c in alive):
+            time.sleep(0.05)
+    for c in children:
+        for thread in c.threads:
+            thread.join(timeout=1.0)
+
+
+class Monitor:
+    """In-launcher rclpy node collecting truth and estimates by stamp (see the module docstring)."""
+
+    def __init__(self, namespace: str, estimators: list[str]) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import WrenchStamped
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, signal_handler_options=rclpy.SignalHandlerOptions.NO)
+        self.node = Node("agno_launch_monitor", namespace=namespace, context=self.context)
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.samples: dict[str, dict[float, list[float]]] = {name: {} for name in ["truth", *estimators]}
+        self.cost: dict[str, float] = {}
+        for name in self.samples:
+            self.node.create_subscription(WrenchStamped, f"wrench/{name}", self._store(name), qos)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, 10)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def _store(self, name: str):
+        def callback(msg) -> None:
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            f, m = msg.wrench.force, msg.wrench.torque
+            self.samples[name][round(stamp, 9)] = [f.x, f.y, f.z, m.z]
+        return callback
+
+    def _diagnostics(self, msg) -> None:
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if "estimator" in values and "us_per_step" in values:
+                self.cost[values["estimator"]] = float(values["us_per_step"])
+
+    def spin_once(self, timeout: float) -> None:
+        self.executor.spin_once(timeout_sec=timeout)
+
+    def table(self) -> tuple[dict, dict[str, int]]:
+        """(metrics table of every estimator with samples, number of stamps paired with truth per estimator)."""
+        truth = self.samples["truth"]
+        tables, counts = {}, {}
+        for name, series in self.samples.items():
+            if name == "truth":
+                continue
+            stamps = sorted(set(series) & set(truth))
+            counts[name] = len(stamps)
+            if stamps:
+                pairs = np.array([truth[s] for s in stamps]), {name: np.array([series[s] for s in stamps])}
+                tables.update(metrics_table(*pairs, self.cost))
+        return tables, counts
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.shutdown(context=self.context)
+
+
+def parse(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="agno-launch", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scenario", default="paper70", choices=sorted(SCENARIOS))
+    parser.add_argument("--no-noise", dest="noise", action="store_false", help="no measurement noise")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--real-time", dest="lockstep", action="store_false",
+                        help="run against the wall clock instead of lockstep")
+    parser.add_argument("--real-time-factor", type=float, default=1.0)
+    parser.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario)")
+    parser.add_argument("--namespace", default="/agno")
+    parser.add_argument("--estimators", default="agno,ekf", help="comma-separated estimator names")
+    parser.add_argument("--driver", default="agno", help="estimator that drives the admittance loop")
+    parser.add_argument("--out", type=Path, default=None, help="write metrics.json here")
+    args = parser.parse_args(argv)
+    args.estimators = list(dict.fromkeys([args.driver, *[n for n in args.estimators.split(",") if n]]))
+    unknown = [n for n in args.estimators if n not in available_estimators()]
+    if unknown:
+        parser.error(f"unknown estimator(s) {unknown}; available: {', '.join(available_estimators())}")
+    if args.duration is not None and args.duration <= 0:
+        parser.error("--duration must be > 0 s")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE=env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
+    env["PYTHONUNBUFFERED"] = "1"
+    children = plan(args)
+    interrupted = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: interrupted.set())
+    monitor = Monitor(args.namespace, args.estimators)
+    started = time.monotonic()
+    try:
+        for child in children:
+            start(child, env)
+        sim = children[-1]
+        while not interrupted.is_set():
+            monitor.spin_once(0.05)
+            if sim.process.poll() is not None or any(c.process.poll() is not None for c in children):
+                break
+        # Drain what is still in flight before stopping the rest.
+        drain_until = time.monotonic() + 1.0
+        while time.monotonic() < drain_until:
+            monitor.spin_once(0.02)
+    finally:
+        stop(children)
+    wall = time.monotonic() - started
+    sim = children[-1]
+    # Abnormal: any node other than the simulator that ended on its own, the simulator ending non-zero,
+    # or a node that crashed while being stopped.
+    died = [c.name for c in children if (not c.stopping and (c is not sim or c.process.returncode != 0))
+            or (c.stopping and c.process.returncode not in (0, -signal.SIGINT, -signal.SIGTERM, -signal.SIGKILL))]
+    tables, counts = monitor.table()
+    monitor.close()
+    print(f"agno-launch: {args.scenario}, {'lockstep' if args.lockstep else 'real time'}, "
+          f"noise {'on' if args.noise else 'off'}, seed {args.seed}, driver {args.driver}; wall {wall:.1f} s")
+    print(format_table(tables) if tables else "no estimates paired with truth")
+    print("samples paired: " + ", ".join(f"{n} {c}" for n, c in counts.items()) +
+          f"; truth {len(monitor.samples['truth'])}")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "metrics.json").write_text(json.dumps(tables, indent=2) + "\n")
+        print(f"wrote {args.out / 'metrics.json'}")
+    if interrupted.is_set():
+        return 130
+    if died:
+        print(f"agno-launch: node(s) ended abnormally: {', '.join(died)}", file=sys.stderr)
+        return 1
+    return 0
+
+if __name__ == "__main__":
+    sys.exit(main())

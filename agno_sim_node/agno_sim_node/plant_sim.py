@@ -1,0 +1,376 @@
+"""``plant_sim``: the two-quadrotor beam carrier plant as a ROS 2 node (thin wrapper over the core).
+
+The physics, the noise and the per-step order live in the ROS-free :mod:`agno_sim_node.runner` (which
+mirrors :func:`agno_msgs_free_pkg.simulation.run_closed_loop`); this node converts messages
+(:mod:`agno_sim_node.conversions`), waits for commands and publishes.
+
+Topics (relative names resolve in the node's namespace)
+-------------------------------------------------------
+* ``/clock`` (rosgraph_msgs/Clock): simulated time t_k, published with every odom_k.
+* ``odom`` (nav_msgs/Odometry): stamp t_k, frame ``world``, child ``base_link``; pose = measured eta
+  (noisy unless ``noise`` is false), twist in ``base_link`` (REP-105: linear R^T v_world, angular
+  omega_body = Theta(xi) xi_dot); covariances of the noise model (zeros for the true state).
+* ``wrench/truth`` (geometry_msgs/WrenchStamped): stamp t_k, frame ``world``: force f_ex and the world-frame
+  torque the scenario applies at t_k (= R M_body).
+* ``uav1/command``, ``uav2/command`` (geometry_msgs/WrenchStamped, subscribed): frame ``uavJ/base_link``
+  (axes of base_link), force.z = T_qj (N), torque = tau_j (N m), header.stamp = the odom stamp answered.
+  Together u_q (eq. 7); the plant applies rotor saturation. Until commands arrive: hover
+  u_q = allocate([m g, 0, 0, 0]).
+* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), ~1 Hz wall.
+
+Stepping
+--------
+* lockstep (default): publish clock/odom/truth of step k; wait until BOTH commands stamped t_k have
+  arrived; step the plant by 1/rate; publish step k+1. While waiting, step k (clock, odom, truth: the same
+  messages, same stamp) is re-sent every ``republish_period`` wall seconds and whenever a new odom or truth
+  subscriber matches, so a late joiner cannot deadlock the run: consumers must treat a repeated stamp as a
+  duplicate, and a controller should answer it again with the commands it sent for that stamp. Commands
+  stamped otherwise are ignored (counted); a non-finite command is refused (throttled warning) and that
+  UAV's previous command stands as its answer for the step. After the last sample (t = duration) has
+  been answered the node stops stepping, logs "done" and sets ``finished``.
+* real time (lockstep false): a wall timer at rate * real_time_factor steps once per tick with the latest
+  commands (zero-order hold). Ticks at which the commands for the current odom had not arrived are
+  missed steps; ticks more than 1.5 periods after the previous one are timer overruns. A late command
+  (stamped before the current step, newer than the held one) still updates the hold, counted as late.
+
+QoS
+---
+State topics (odom, wrench/truth) and the command subscriptions are RELIABLE, KEEP_LAST depth 10,
+VOLATILE: in lockstep every sample matters (a dropped odom or command would stall the loop until the
+republish, or desynchronise estimator and controller), and 10 samples of history absorb a subscriber
+that briefly falls behind at 100 Hz without unbounded memory. VOLATILE, not TRANSIENT_LOCAL: a late joiner
+must not receive stale steps; the republish gives it the current one. Publishers must therefore publish
+commands RELIABLE (the rclpy default). ``/clock`` is RELIABLE, KEEP_LAST 1: only the latest time matters,
+and a reliable writer also serves the best-effort ClockQoS subscribers of use_sim_time nodes.
+``/diagnostics`` uses the default (reliable, depth 10). All timers of this node run on the steady
+(wall) clock, so ``use_sim_time`` never makes the simulator wait on its own clock.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import rclpy
+from agno_estimator.parameters import ParameterSpec, ParameterTable
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from .conversions import (
+    clock_msg,
+    command_from_msg,
+    diagnostic_array,
+    ns_from_time,
+    odometry_msg,
+    truth_msg,
+)
+from .runner import NS_PER_S, PlantRunner, SimConfig
+
+STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+                       durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                       durability=DurabilityPolicy.VOLATILE)
+UAVS = (1, 2)
+DIAGNOSTICS_PERIOD = 1.0  # s wall
+OVERRUN_FACTOR = 1.5
+WAIT_WARN = 2.0  # s wall of waiting in lockstep before diagnostics say WARN
+
+SPECS = (
+    ParameterSpec("scenario", "paper70", "human-push scenario of agno_msgs_free_pkg.scenarios (paper70, hover)",
+                  read_only=True),
+    ParameterSpec("noise", True, "motion-capture noise on odom (ERRATA model: 3 mm, 3 mrad, 0.02 m/s, "
+                  "0.01 rad/s), drawn as agno-sim does; false publishes the true state"),
+    ParameterSpec("seed", 0, "noise seed (numpy default_rng), as agno-sim --seed", range=(0, 2 ** 31 - 1),
+                  read_only=True),
+    ParameterSpec("rate", 100.0, "step rate of the plant and of odom (Hz); 100 = 1 / t_s of Table I",
+                  range=(0.0, 10000.0)),
+    ParameterSpec("lockstep", True, "true: step only when both commands for the current odom have arrived "
+                  "(deterministic); false: step on a wall timer (zero-order hold)", read_only=True),
+    ParameterSpec("real_time_factor", 1.0, "simulated seconds per wall second when lockstep is false",
+                  range=(0.0, 1000.0)),
+    ParameterSpec("duration", 0.0, "simulated run length (s); 0 = the scenario's duration",
+                  range=(0.0, 1.0e6)),
+    ParameterSpec("substeps", 2, "RK4 substeps per plant step", range=(1, 1000)),
+    ParameterSpec("republish_period", 0.5, "lockstep: wall seconds between re-sends of the unanswered odom "
+                  "(same stamp); 0 = never", range=(0.0, 3600.0)),
+)
+
+
+def build_config(values: dict) -> SimConfig:
+    return SimConfig(**values)
+
+
+class PlantSimNode(Node):
+    """See the module docstring. kwargs go to rclpy's Node (context=, parameter_overrides=, namespace=...).
+
+    Raises ValueError (with the reason) for invalid start-up parameters.
+    """
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("plant_sim", **kwargs)
+        try:
+            self._setup()
+        except Exception:
+            self.destroy_node()
+            raise
+
+    # ------------------------------------------------------------------ setup
+    def _setup(self) -> None:
+        self.finished = False
+        self.runner: PlantRunner | None = None
+        self.counters = dict.fromkeys(("republished", "steps_waited", "missed_steps", "timer_overruns",
+                                       "late_commands", "ignored_commands", "refused_commands"), 0)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._tick_timer = self._republish_timer = None
+        self._pending: dict[int, np.ndarray | None] = dict.fromkeys(UAVS)
+        self._held: dict[int, np.ndarray] = {}
+        self._held_stamp: dict[int, int] = dict.fromkeys(UAVS, -1)
+        self._waited_this_step = False
+        self._last_tick_ns: int | None = None
+        self._published_ns = self._steady.now().nanoseconds
+        self._diag_prev = (self._published_ns, 0, 0)  # wall ns, sim ns, missed steps
+        self._odom_msg = self._clock_msg = self._truth_msg = None
+
+        self._pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
+        self._pub_odom = self.create_publisher(Odometry, "odom", STATE_QOS,
+                                               event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
+        self._pub_truth = self.create_publisher(WrenchStamped, "wrench/truth", STATE_QOS,
+                                                event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
+        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+
+        self.parameters = ParameterTable(self, SPECS, build_config, self._apply)
+        self.lockstep = self.runner.config.lockstep
+        for j in UAVS:
+            self.create_subscription(WrenchStamped, f"uav{j}/command",
+                                     lambda msg, j=j: self._on_command(j, msg), STATE_QOS)
+        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
+        self._configure_timers()
+        self._publish_sample()
+        cfg = self.runner.config
+        self.get_logger().info(
+            f"scenario {cfg.scenario} ({cfg.end_time:g} s), noise {'on' if cfg.noise else 'off'}, seed {cfg.seed}, "
+            f"{cfg.rate:g} Hz, {'lockstep' if cfg.lockstep else f'real time x{cfg.real_time_factor:g}'}")
+
+    def _apply(self, config: SimConfig) -> None:
+        if self.runner is None:
+            self.runner = PlantRunner(config)
+            hover = self.runner.hover
+            self._held = {j: hover[4 * (j - 1):4 * j].copy() for j in UAVS}
+            return
+        self.runner.reconfigure(config)
+        self._configure_timers()
+
+    def _configure_timers(self) -> None:
+        cfg = self.runner.config
+        if self.finished:
+            return
+        if cfg.lockstep:
+            if cfg.republish_period > 0:
+                if self._republish_timer is None:
+                    self._republish_timer = self.create_timer(cfg.republish_period, self._republish,
+                                                              clock=self._steady)
+                else:
+                    self._republish_timer.timer_period_ns = round(cfg.republish_period * NS_PER_S)
+                    self._republish_timer.reset()
+            elif self._republish_timer is not None:
+                self._republish_timer.cancel()
+        else:
+            period = 1.0 / (cfg.rate * cfg.real_time_factor)
+            if self._tick_timer is None:
+                self._tick_timer = self.create_timer(period, self._tick, clock=self._steady)
+            else:
+                self._tick_timer.timer_period_ns = round(period * NS_PER_S)
+                self._tick_timer.reset()
+
+    # ------------------------------------------------------------------ state
+    @property
+    def sim_time_ns(self) -> int:
+        """Stamp (ns) of the current (last published) sample."""
+        return self.runner.sample.stamp_ns
+
+    @property
+    def step_index(self) -> int:
+        return self.runner.k
+
+    def _publish_sample(self) -> None:
+        sample = self.runner.sample
+        noise = self.runner.config.noise_model if sample.noisy else None
+        self._odom_msg = odometry_msg(sample.stamp_ns, sample.eta_meas, sample.eta_dot_meas, noise)
+        self._clock_msg = clock_msg(sample.stamp_ns)
+        self._truth_msg = truth_msg(sample.stamp_ns, sample.truth_world)
+        self._send()
+        self._published_ns = self._steady.now().nanoseconds
+        self._waited_this_step = False
+        if self._republish_timer is not None and not self._republish_timer.is_canceled():
+            self._republish_timer.reset()
+
+    def _send(self) -> None:
+        self._pub_clock.publish(self._clock_msg)
+        self._pub_odom.publish(self._odom_msg)
+        self._pub_truth.publish(self._truth_msg)
+
+    def _republish(self) -> None:
+        if self.finished or not self.lockstep:
+            return
+        self._send()
+        self.counters["republished"] += 1
+        if not self._waited_this_step:
+            self._waited_this_step = True
+            self.counters["steps_waited"] += 1
+
+    def _on_matched(self, info) -> None:
+        if info.current_count_change > 0 and self.lockstep and not self.finished and self._odom_msg is not None:
+            self._send()
+
+    # ------------------------------------------------------------------ commands and stepping
+    def _on_command(self, j: int, msg: WrenchStamped) -> None:
+        if self.finished:
+            return
+        stamp = ns_from_time(msg.header.stamp)
+        current = self.runner.sample.stamp_ns
+        command = command_from_msg(msg)
+        finite = bool(np.all(np.isfinite(command)))
+        frame, expected = msg.header.frame_id, f"uav{j}/base_link"
+        if frame and not (frame == expected or frame.endswith("/" + expected)):
+            self.get_logger().warning(f"uav{j}/command in frame {frame!r}, expected {expected!r} "
+                                      "(axes of base_link); used as is", throttle_duration_sec=5.0)
+        if stamp != current:
+            if not self.lockstep and finite and self._held_stamp[j] < stamp < current:
+                self._held[j], self._held_stamp[j] = command, stamp
+                self.counters["late_commands"] += 1
+            else:
+                self.counters["ignored_commands"] += 1
+            return
+        if not finite:
+            self.counters["refused_commands"] += 1
+            self.get_logger().warning(f"uav{j}/command at t = {stamp / NS_PER_S:.3f} s is not finite "
+                                      f"({command.tolist()}): refused, previous command kept",
+                                      throttle_duration_sec=1.0)
+            command = self._held[j]
+        else:
+            self._held[j], self._held_stamp[j] = command, stamp
+        self._pending[j] = command
+        if self.lockstep and all(self._pending[i] is not None for i in UAVS):
+            self._advance(np.concatenate([self._pending[i] for i in UAVS]))
+
+    def _advance(self, u_q: np.ndarray) -> None:
+        self._pending = dict.fromkeys(UAVS)
+        if self.runner.final:
+            self._finish()
+            return
+        self.runner.step(u_q)
+        self._publish_sample()
+
+    def _tick(self) -> None:
+        now, period = self._steady.now().nanoseconds, self._tick_timer.timer_period_ns
+        if self._last_tick_ns is not None and now - self._last_tick_ns > OVERRUN_FACTOR * period:
+            self.counters["timer_overruns"] += 1
+        self._last_tick_ns = now
+        if self.finished:
+            return
+        if not all(self._pending[i] is not None for i in UAVS):
+            self.counters["missed_steps"] += 1
+        self._advance(np.concatenate([self._held[i] for i in UAVS]))
+
+    def _finish(self) -> None:
+        self.finished = True
+        for timer in (self._tick_timer, self._republish_timer):
+            if timer is not None:
+                timer.cancel()
+        r = self.runner
+        self.get_logger().info(f"done: {r.k + 1} samples to t = {r.sample.stamp_ns / NS_PER_S:g} s; "
+                               + ", ".join(f"{k} {v}" for k, v in self.counters.items())
+                               + f", rotor saturation events {r.saturation_events}")
+        self._publish_diagnostics()
+
+    def flush(self, timeout_sec: float = 1.0) -> None:
+        """Wait (at most timeout_sec wall in total) until reliable subscribers acknowledged the last samples."""
+        deadline = self._steady.now().nanoseconds + round(timeout_sec * NS_PER_S)
+        for pub in (self._pub_odom, self._pub_truth, self._pub_clock):
+            remaining = deadline - self._steady.now().nanoseconds
+            if remaining <= 0 or not pub.wait_for_all_acked(Duration(nanoseconds=remaining)):
+                break
+
+    # ------------------------------------------------------------------ diagnostics
+    def diagnostics_values(self) -> dict[str, object]:
+        r, c = self.runner, self.counters
+        now = self._steady.now().nanoseconds
+        waiting = [f"uav{j}" for j in UAVS if self._pending[j] is None] if not self.finished else []
+        wall0, sim0, _ = self._diag_prev
+        rtf = (r.sample.stamp_ns - sim0) / (now - wall0) if now > wall0 else float("nan")
+        return {
+            "sim time [s]": f"{r.sample.stamp_ns / NS_PER_S:.6f}",
+            "step": r.k,
+            "last step": r.final_k,
+            "mode": "lockstep" if self.lockstep else f"real time x{r.config.real_time_factor:g}",
+            "state": "done" if self.finished else ("waiting for commands" if self.lockstep else "running"),
+            "waiting for": ", ".join(waiting),
+            "waiting for [s wall]": f"{(now - self._published_ns) / NS_PER_S:.3f}" if self.lockstep and waiting
+            else "0",
+            "steps waiting for commands (republished)": c["steps_waited"],
+            "odometry re-sends": c["republished"],
+            "missed steps": c["missed_steps"],
+            "timer overruns": c["timer_overruns"],
+            "late commands": c["late_commands"],
+            "ignored commands (stamp not current)": c["ignored_commands"],
+            "refused commands (non-finite)": c["refused_commands"],
+            "rotor saturation events": r.saturation_events,
+            "achieved real-time factor": f"{rtf:.3f}",
+        }
+
+    def _publish_diagnostics(self) -> None:
+        values = self.diagnostics_values()
+        now = self._steady.now().nanoseconds
+        _, _, missed0 = self._diag_prev
+        level, message = DiagnosticStatus.OK, "done" if self.finished else "running"
+        if not self.finished and self.lockstep and (now - self._published_ns) / NS_PER_S > WAIT_WARN:
+            level, message = DiagnosticStatus.WARN, f"waiting for commands ({values['waiting for']})"
+        elif not self.finished and self.counters["missed_steps"] > missed0:
+            level, message = DiagnosticStatus.WARN, f"{self.counters['missed_steps'] - missed0} missed steps"
+        self._diag_prev = (now, self.runner.sample.stamp_ns, self.counters["missed_steps"])
+        self._pub_diag.publish(diagnostic_array(self.runner.sample.stamp_ns, f"{self.get_name()}: plant simulation",
+                                                "agno_sim", level, message, values))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run until the scenario is done (exit 0), Ctrl-C / SIGTERM (exit 0) or invalid parameters (exit 2).
+
+    rclpy's signal handlers shut the context down; whatever that interrupts (even the node's construction)
+    ends the run cleanly."""
+    rclpy.init(args=args)
+    node, code = None, 0
+    try:
+        executor = SingleThreadedExecutor()
+        node = PlantSimNode()
+        executor.add_node(node)
+        while rclpy.ok() and not node.finished:
+            executor.spin_once(timeout_sec=0.1)
+        if node.finished and rclpy.ok():
+            node.flush()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as err:
+        if not rclpy.ok():
+            pass  # a signal shut the context down mid-way: a clean stop
+        elif isinstance(err, ValueError):
+            print(f"plant_sim: {err}", file=sys.stderr)
+            code = 2
+        else:
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

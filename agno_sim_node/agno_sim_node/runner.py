@@ -1,0 +1,171 @@
+"""ROS-free stepping logic of the plant simulator node (no rclpy here; PlantSimNode wraps it).
+
+:class:`PlantRunner` advances the core's :class:`~agno_msgs_free_pkg.plant.RigidBodyPlant` in exactly the
+per-step order of :func:`agno_msgs_free_pkg.simulation.run_closed_loop`:
+
+    sample k:  eta_k, eta_dot_k = true state;  (eta_m, eta_dot_m) = noise.sample(eta_k, eta_dot_k, rng)
+               (one draw per step, rng = default_rng(seed));  truth_k = scenario.wrench(plant.time)
+    step k:    plant.step(u_q, dt, scenario.wrench)  with the commands answering sample k
+
+so that, given the same commands, the measurements and states are bit-identical to the offline loop's.
+The run has round(duration / dt) + 1 samples (t_0 = 0 ... t_N = duration), like the offline loop; the
+last sample is not stepped past. ``duration > 0`` uses ``scenario.shortened(duration)``, as ``agno-sim
+--duration`` does.
+
+Stamps are integer nanoseconds: stamp_k = base_ns + round((k - base_k) 1e9 / rate), with the base moved
+to the current sample when ``rate`` changes at run time (no drift, no jump).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from agno_msgs_free_pkg.model import VehicleParams
+from agno_msgs_free_pkg.plant import PlantState, RigidBodyPlant
+from agno_msgs_free_pkg.scenarios import MeasurementNoise, Scenario, get_scenario
+
+NS_PER_S = 1_000_000_000
+SATURATION_TOLERANCE = 1e-9
+"""N: a rotor force outside [0, max] by more than this counts as a saturation event (below it: rounding)."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The node's parameters (see plant_sim.SPECS for units and meaning); validated with the core."""
+
+    scenario: str = "paper70"
+    noise: bool = True
+    seed: int = 0
+    rate: float = 100.0
+    lockstep: bool = True
+    real_time_factor: float = 1.0
+    duration: float = 0.0
+    substeps: int = 2
+    republish_period: float = 0.5
+    noise_model: MeasurementNoise = field(default_factory=MeasurementNoise)
+
+    def __post_init__(self) -> None:
+        for name, kind in (("scenario", str), ("noise", bool), ("lockstep", bool)):
+            if not isinstance(getattr(self, name), kind):
+                raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
+        for name in ("seed", "substeps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise TypeError(f"{name} must be an integer, got {value!r}")
+        base = get_scenario(self.scenario)  # raises ValueError for unknown names
+        if not (math.isfinite(self.rate) and self.rate > 0):
+            raise ValueError(f"rate must be finite and > 0 Hz, got {self.rate}")
+        if not (math.isfinite(self.real_time_factor) and self.real_time_factor > 0):
+            raise ValueError(f"real_time_factor must be finite and > 0, got {self.real_time_factor}")
+        if not (math.isfinite(self.duration) and 0 <= self.duration <= base.duration):
+            raise ValueError(f"duration must be in [0, {base.duration:g}] s (0 = the scenario's "
+                             f"{base.duration:g} s) for scenario {self.scenario!r}, got {self.duration}")
+        if not (math.isfinite(self.republish_period) and self.republish_period >= 0):
+            raise ValueError(f"republish_period must be finite and >= 0 s (0 = never), got {self.republish_period}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+        RigidBodyPlant(VehicleParams(), substeps=self.substeps)  # the core's substeps check
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate
+
+    @property
+    def end_time(self) -> float:
+        """Simulated duration (s)."""
+        return self.duration if self.duration > 0 else get_scenario(self.scenario).duration
+
+    def scenario_model(self) -> Scenario:
+        base = get_scenario(self.scenario)
+        return base.shortened(self.duration) if self.duration > 0 else base
+
+
+@dataclass(frozen=True)
+class Sample:
+    """What the node publishes for step k: stamp (ns), true and measured state, world truth wrench."""
+
+    k: int
+    stamp_ns: int
+    eta: np.ndarray
+    eta_dot: np.ndarray
+    eta_meas: np.ndarray
+    eta_dot_meas: np.ndarray
+    noisy: bool
+    truth_world: np.ndarray  # [f_ex (N), torque (N m)], world frame: what the scenario applies
+
+
+class PlantRunner:
+    """The plant, the noise stream and the step counter of one run (see the module docstring)."""
+
+    def __init__(self, config: SimConfig, params: VehicleParams = VehicleParams()) -> None:
+        self.params = params
+        self.config = config
+        self.plant = RigidBodyPlant(params, PlantState.at_rest(), substeps=config.substeps)
+        self.scenario = config.scenario_model()
+        self.rng = np.random.default_rng(config.seed)
+        self.hover = self.plant.allocator.allocate(np.array([params.mass * params.g, 0.0, 0.0, 0.0]))
+        self.k = 0
+        self._base_k, self._base_ns = 0, 0
+        self.saturation_events = 0
+        self.last_applied: np.ndarray | None = None
+        self.sample = self._measure()
+
+    # ------------------------------------------------------------------ time
+    def stamp_ns(self, k: int) -> int:
+        return self._base_ns + round((k - self._base_k) * NS_PER_S / self.config.rate)
+
+    @property
+    def final_k(self) -> int:
+        """Index of the last sample of the run."""
+        base_t = self._base_ns / NS_PER_S
+        return self._base_k + max(0, round((self.config.end_time - base_t) / self.config.dt))
+
+    @property
+    def final(self) -> bool:
+        """The current sample is the run's last: do not step past it."""
+        return self.k >= self.final_k
+
+    # ------------------------------------------------------------------ run
+    def _measure(self) -> Sample:
+        state = self.plant.state
+        eta, eta_dot = state.eta(), state.eta_dot()
+        noisy = self.config.noise
+        eta_m, eta_dot_m = self.config.noise_model.sample(eta, eta_dot, self.rng) if noisy else (eta, eta_dot)
+        truth = np.asarray(self.scenario.wrench(self.plant.time), dtype=float)
+        return Sample(self.k, self.stamp_ns(self.k), eta, eta_dot, eta_m, eta_dot_m, noisy, truth)
+
+    def saturates(self, u_q: np.ndarray) -> bool:
+        """Whether rotor saturation changes u_q (some rotor force outside [0, max] before clipping)."""
+        limits = self.plant.limits
+        forces = limits.mixer_inverse @ np.reshape(u_q, (2, 4)).T
+        return bool(np.any(forces < -SATURATION_TOLERANCE)
+                    or np.any(forces > limits.max_rotor_thrust + SATURATION_TOLERANCE))
+
+    def step(self, u_q) -> Sample:
+        """Apply u_q (8,) over (t_k, t_k+1], advance to sample k+1 and return it."""
+        if self.final:
+            raise RuntimeError(f"PlantRunner: the run ended at sample {self.k} (t = {self.sample.stamp_ns} ns)")
+        u_q = np.asarray(u_q, dtype=float)
+        if u_q.shape != (8,) or not np.all(np.isfinite(u_q)):
+            raise ValueError(f"PlantRunner.step: u_q must be 8 finite values, got {u_q}")
+        if self.saturates(u_q):
+            self.saturation_events += 1
+        self.last_applied = self.plant.step(u_q, self.config.dt, self.scenario.wrench)
+        self.k += 1
+        self.sample = self._measure()
+        return self.sample
+
+    def reconfigure(self, config: SimConfig) -> None:
+        """Take run-time parameter changes into use (scenario, seed and lockstep are fixed at start)."""
+        old = self.config
+        for name in ("scenario", "seed", "lockstep"):
+            if getattr(config, name) != getattr(old, name):
+                raise ValueError(f"PlantRunner: {name} cannot change during a run")
+        if config.rate != old.rate:
+            self._base_k, self._base_ns = self.k, self.stamp_ns(self.k)
+        self.config = config
+        self.plant.substeps = config.substeps
+        if config.duration != old.duration:
+            self.scenario = config.scenario_model()

@@ -1,0 +1,123 @@
+"""agno_sim_node.conversions: every message <-> array conversion of the simulator node."""
+
+import math
+
+import numpy as np
+import pytest
+from agno_msgs_free_pkg.model import euler_rate_matrix, pose_twist_from_eta, quaternion_from_euler, rotation_matrix
+from agno_msgs_free_pkg.scenarios import MeasurementNoise
+from agno_sim_node.conversions import (
+    clock_msg,
+    command_from_msg,
+    command_msg,
+    diagnostic_array,
+    eta_from_odometry,
+    ns_from_time,
+    odometry_msg,
+    pose_covariance,
+    pose_twist_from_odometry,
+    seconds_from_time,
+    time_from_ns,
+    truth_msg,
+    twist_covariance,
+    wrench_from_msg,
+    wrench_stamped_msg,
+)
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus
+from nav_msgs.msg import Odometry
+
+ETA = np.array([0.4, -1.2, 2.5, 0.2, -0.3, 1.1])
+ETA_DOT = np.array([0.3, -0.1, 0.2, 0.05, -0.4, 0.25])
+
+
+@pytest.mark.parametrize("ns", [0, 1, 999_999_999, 1_000_000_000, 10_000_000, 70 * 10 ** 9 + 5, 2 ** 40])
+def test_time_round_trip_is_exact(ns):
+    stamp = time_from_ns(ns)
+    assert isinstance(stamp, Time) and 0 <= stamp.nanosec < 10 ** 9
+    assert ns_from_time(stamp) == ns
+    assert seconds_from_time(stamp) == stamp.sec + stamp.nanosec / 1e9
+    assert seconds_from_time(stamp) == pytest.approx(ns / 1e9, rel=1e-15, abs=0)
+    assert ns_from_time(clock_msg(ns).clock) == ns
+
+
+def test_time_rejects_negative_stamps():
+    with pytest.raises(ValueError, match=">= 0"):
+        time_from_ns(-1)
+
+
+def test_odometry_fields_follow_rep105_and_the_core():
+    msg = odometry_msg(1_230_000_000, ETA, ETA_DOT, MeasurementNoise())
+    assert isinstance(msg, Odometry)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1, 230_000_000)
+    assert msg.header.frame_id == "world" and msg.child_frame_id == "base_link"
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    assert [p.x, p.y, p.z] == ETA[:3].tolist()
+    w, x, y, z = quaternion_from_euler(ETA[3:])
+    assert [q.x, q.y, q.z, q.w] == [x, y, z, w]  # geometry_msgs order x, y, z, w
+    rot = rotation_matrix(ETA[3:])
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    np.testing.assert_allclose([lin.x, lin.y, lin.z], rot.T @ ETA_DOT[:3], rtol=0, atol=1e-15)
+    np.testing.assert_allclose([ang.x, ang.y, ang.z], euler_rate_matrix(ETA[3:]) @ ETA_DOT[3:], rtol=0, atol=1e-15)
+    # Exactly the core's conversion.
+    for got, want in zip(pose_twist_from_odometry(msg), pose_twist_from_eta(ETA, ETA_DOT)):
+        assert got.tolist() == want.tolist()
+
+
+def test_odometry_round_trip_through_the_core():
+    eta, eta_dot = eta_from_odometry(odometry_msg(0, ETA, ETA_DOT))
+    np.testing.assert_allclose(eta, ETA, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(eta_dot, ETA_DOT, rtol=0, atol=1e-12)
+
+
+def test_covariances_of_the_noise_model():
+    noise = MeasurementNoise()
+    msg = odometry_msg(0, ETA, ETA_DOT, noise)
+    pose = np.reshape(msg.pose.covariance, (6, 6))
+    np.testing.assert_array_equal(pose, np.diag([noise.position ** 2] * 3 + [noise.attitude ** 2] * 3))
+    twist = np.reshape(msg.twist.covariance, (6, 6))
+    theta = euler_rate_matrix(ETA[3:])
+    np.testing.assert_array_equal(twist[:3, :3], noise.velocity ** 2 * np.eye(3))
+    np.testing.assert_allclose(twist[3:, 3:], theta @ np.diag([noise.euler_rate ** 2] * 3) @ theta.T,
+                               rtol=0, atol=1e-18)
+    assert not twist[:3, 3:].any() and not twist[3:, :3].any()
+    np.testing.assert_allclose(twist, twist.T, rtol=0, atol=0)
+    assert pose_covariance(noise) == list(msg.pose.covariance)
+    assert twist_covariance(noise, ETA[3:]) == list(msg.twist.covariance)
+    # The true state (noise off) is exact.
+    exact = odometry_msg(0, ETA, ETA_DOT, None)
+    assert not any(exact.pose.covariance) and not any(exact.twist.covariance)
+
+
+def test_truth_wrench_in_world():
+    msg = truth_msg(20_000_000, [1.0, -2.0, 3.0, 0.0, 0.0, 0.4])
+    assert msg.header.frame_id == "world" and ns_from_time(msg.header.stamp) == 20_000_000
+    assert wrench_from_msg(msg).tolist() == [1.0, -2.0, 3.0, 0.0, 0.0, 0.4]
+    with pytest.raises(ValueError, match=r"\(6,\)"):
+        truth_msg(0, [1.0, 2.0])
+
+
+def test_command_round_trip_and_layout():
+    u = [18.5, 0.1, -0.2, 0.03]
+    msg = command_msg(30_000_000, "uav2/base_link", u)
+    assert msg.header.frame_id == "uav2/base_link" and ns_from_time(msg.header.stamp) == 30_000_000
+    f, m = msg.wrench.force, msg.wrench.torque
+    assert [f.x, f.y, f.z, m.x, m.y, m.z] == [0.0, 0.0, 18.5, 0.1, -0.2, 0.03]
+    assert command_from_msg(msg).tolist() == u
+    # Lateral force is not actuated: ignored.
+    lateral = wrench_stamped_msg(0, "uav1/base_link", [5.0, -5.0, 10.0], [0.0, 0.0, 0.0])
+    assert command_from_msg(lateral).tolist() == [10.0, 0.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match=r"\(4,\)"):
+        command_msg(0, "uav1/base_link", [1.0, 2.0, 3.0])
+    nan = command_msg(0, "uav1/base_link", [math.nan, 0.0, 0.0, 0.0])
+    assert math.isnan(command_from_msg(nan)[0])
+
+
+def test_diagnostic_array():
+    msg = diagnostic_array(1_500_000_000, "plant_sim: sim", "agno_sim", DiagnosticStatus.WARN, "waiting",
+                           {"step": 3, "sim time [s]": "1.5"})
+    assert ns_from_time(msg.header.stamp) == 1_500_000_000
+    (status,) = msg.status
+    assert status.level == DiagnosticStatus.WARN and status.name == "plant_sim: sim"
+    assert status.hardware_id == "agno_sim" and status.message == "waiting"
+    assert [(kv.key, kv.value) for kv in status.values] == [("step", "3"), ("sim time [s]", "1.5")]
