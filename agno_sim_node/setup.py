@@ -31,6 +31,7 @@ setup(
     entry_points={
         "console_scripts": [
             "plant_sim = agno_sim_node.plant_sim:main",
+            "agno-launch = agno_sim_node.launcher:main",
         ],
     },
 )

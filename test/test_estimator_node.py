@@ -89,9 +89,10 @@ class Rig:
             self.driver.create_subscription(WrenchStamped, node.wrench_topic, got.append, STATE_QOS)
         self.diagnostics: list[DiagnosticArray] = []
         self.driver.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, STATE_QOS)
-        assert spin_until(executor, lambda: self.odom.get_subscription_count() == len(nodes)
-                          and self.control.get_subscription_count() == len(nodes)
-                          and all(n._publisher.get_subscription_count() == 1 for n in nodes), 5.0)
+        # >=: participants of the previous test's context may still be visible for a moment.
+        assert spin_until(executor, lambda: self.odom.get_subscription_count() >= len(nodes)
+                          and self.control.get_subscription_count() >= len(nodes)
+                          and all(n._publisher.get_subscription_count() >= 1 for n in nodes), 5.0)
 
     def send(self, msg) -> None:
         """Publish msg and spin until every node has received it."""

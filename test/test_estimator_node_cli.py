@@ -70,4 +70,4 @@ def test_invalid_parameter_exits_with_the_reason():
         pytest.skip("agno_estimator not installed")
     proc = subprocess.run([str(BIN / "agno_estimator"), "--ros-args", "-p", "wrench_frame:=ned"],
                           capture_output=True, text=True, timeout=30)
-    assert proc.returncode == 1 and "wrench_frame must be one of" in proc.stderr, proc.stderr
+    assert proc.returncode == 2 and "wrench_frame must be one of" in proc.stderr, proc.stderr

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from agno_estimator.parameters import ParameterSpec, ParameterTable
+from agno_estimator.runtime import run
 from agno_msgs_free_pkg.admittance import AdmittanceConfig, AdmittanceFilter
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -50,7 +51,7 @@ from .conversions import (
     trajectory_from_reference,
     wrench_channels_from_msg,
 )
-from .node_support import DIAGNOSTICS_PERIOD, STATE_QOS, run, steady_clock
+from .node_support import DIAGNOSTICS_PERIOD, STATE_QOS, steady_clock
 
 NODE_NAME = "admittance"
 MAX_EARLY_ESTIMATES = 100
@@ -259,7 +260,7 @@ class AdmittanceNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(lambda: AdmittanceNode(), args)
+    return run(AdmittanceNode, args, "admittance")
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from agno_estimator.parameters import ParameterSpec, ParameterTable
+from agno_estimator.runtime import run
 from agno_msgs_free_pkg.allocation import ControlAllocator, RotorLimits
 from agno_msgs_free_pkg.control import AttitudeGains, FlightController, PositionGains, Reference
 from agno_msgs_free_pkg.model import VehicleParams
@@ -52,7 +53,7 @@ from .conversions import (
     reference_from_trajectory,
     stamp_to_seconds,
 )
-from .node_support import DIAGNOSTICS_PERIOD, STATE_QOS, run, steady_clock
+from .node_support import DIAGNOSTICS_PERIOD, STATE_QOS, steady_clock
 
 NODE_NAME = "controller"
 _P, _A, _W = PositionGains(), AttitudeGains(), ControlAllocator().weights
@@ -247,7 +248,7 @@ class ControllerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run(lambda: ControllerNode(), args)
+    return run(ControllerNode, args, "controller")
 
 
 if __name__ == "__main__":

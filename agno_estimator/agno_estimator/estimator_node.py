@@ -46,7 +46,6 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-import rclpy
 from agno_msgs_free_pkg.estimators import AgnoConfig, EkfConfig, available_estimators, make_estimator
 from agno_msgs_free_pkg.model import VehicleParams
 from agno_msgs_free_pkg.pairing import Pair, StampPairing
@@ -54,13 +53,13 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .conversions import WRENCH_FRAMES, control_to_input, fill_wrench_msg, odometry_to_state, stamp_to_ns
 from .parameters import ParameterSpec, ParameterTable
+from .runtime import run
 
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
                        durability=DurabilityPolicy.VOLATILE)
@@ -107,6 +106,9 @@ def parameter_specs(estimator: str = "agno") -> list[ParameterSpec]:
         ParameterSpec("dt", 0.01, "nominal sample period (s); each update uses the measured stamp difference"),
         ParameterSpec("control_timeout", 0.05, "wall time (s) an odometry sample waits for its control "
                       "(stamped at the previous odometry) before the latest control is used (counted stale)"),
+        ParameterSpec("queue_depth", 10, "keep-last depth of the odom/control subscriptions and the estimate "
+                      "publisher; raise it for lockstep runs where this estimator may lag the loop (a full "
+                      "queue drops the oldest sample)", range=(1, 100000), read_only=True),
         ParameterSpec("k0", agno.k0, "AGNO minimum gain k0 (eq. 39), > 0"),
         ParameterSpec("k1", agno.k1, "AGNO speed gain k1 (eq. 39), >= 0"),
         ParameterSpec("k2", agno.k2, "AGNO inertia gain k2 (eq. 39), >= 0"),
@@ -237,11 +239,14 @@ class EstimatorNode(Node):
         self._table = ParameterTable(self, parameter_specs(estimator),
                                      lambda values: build_settings(values, vehicle), self._apply)
         name = self._settings.estimator
-        self._publisher = self.create_publisher(WrenchStamped, f"wrench/{name}", STATE_QOS)
+        depth = self.get_parameter("queue_depth").value
+        qos = QoSProfile(reliability=STATE_QOS.reliability, history=STATE_QOS.history, depth=depth,
+                         durability=STATE_QOS.durability)
+        self._publisher = self.create_publisher(WrenchStamped, f"wrench/{name}", qos)
         self._out = WrenchStamped()  # reused: publish() serializes it at once
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)
-        self.create_subscription(Odometry, "odom", self._on_odometry, STATE_QOS)
-        self.create_subscription(WrenchStamped, "control", self._on_control, STATE_QOS)
+        self.create_subscription(Odometry, "odom", self._on_odometry, qos)
+        self.create_subscription(WrenchStamped, "control", self._on_control, qos)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._pending_timer = self.create_timer(self._settings.control_timeout / 2, self._on_pending_timer,
                                                 clock=steady, autostart=False)
@@ -257,7 +262,9 @@ class EstimatorNode(Node):
                 self.get_logger().info(f"estimator {settings.estimator!r} rebuilt with {dict(settings.options)}, "
                                        f"dt {settings.dt}: its state restarts")
         if self._pairing is None:
-            self._pairing = StampPairing("previous", timeout=settings.control_timeout)
+            # A lagging node may take several odometry samples before their controls: let them all wait.
+            depth = self.get_parameter("queue_depth").value
+            self._pairing = StampPairing("previous", timeout=settings.control_timeout, max_pending=max(8, depth))
         self._pairing.timeout = settings.control_timeout
         if self._pending_timer is not None:
             self._pending_timer.timer_period_ns = int(settings.control_timeout / 2 * 1e9)
@@ -430,21 +437,8 @@ def _estimator_from_arguments(default: str) -> str:
 
 def main(args: list[str] | None = None, default_estimator: str = "agno") -> int:
     """`estimator`: the node with the estimator chosen by parameter (default agno)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = EstimatorNode(default_estimator=_estimator_from_arguments(default_estimator))
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as err:
-        print(f"estimator: {err}", file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run(lambda: EstimatorNode(default_estimator=_estimator_from_arguments(default_estimator)), args,
+               "estimator")
 
 
 def main_agno(args: list[str] | None = None) -> int:

@@ -103,7 +103,9 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
             progress((k + 1) / steps)
     if False:
         raise RuntimeError(f"closed loop diverged on {scenario.name!r} (driver {driver!r})")
-    world = {name: np.array([world_channels(e, x) for e, x in zip(est[name], cols["eta"][:, 3:])]) for name in names}
+    # World-frame estimates use the measured attitude: that is all an estimator (or a ROS node) knows.
+    world = {name: np.array([world_channels(e, x) for e, x in zip(est[name], cols["eta_meas"][:, 3:])])
+             for name in names}
     return SimulationLog(scenario.name, driver, np.arange(steps) * dt, estimates=est, estimates_world=world,
                          us_per_step={name: 1e6 * c / steps for name, c in cost.items()},
                          phases=scenario.phases, **cols)

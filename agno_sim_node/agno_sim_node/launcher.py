@@ -35,7 +35,9 @@ from agno_msgs_free_pkg.estimators import available_estimators
 from agno_msgs_free_pkg.metrics import format_table, metrics_table
 from agno_msgs_free_pkg.scenarios import SCENARIOS
 
-GRACE_S = 5.0
+GRACE_S = 5.0  # s per stop signal before the next, stronger one
+GRAPH_TIMEOUT_S = 30.0  # s to wait for the nodes to discover each other before starting the simulator
+DRAIN_S = 3.0  # s without a new sample after which the end-of-run drain gives up
 
 
 def config_file(package: str, name: str) -> Path:
@@ -47,7 +49,7 @@ def config_file(package: str, name: str) -> Path:
             path = Path(get_package_share_directory(package)) / "config" / name
             if path.is_file():
                 return path
-        except PackageNotFoundError:
+        except (PackageNotFoundError, OSError):  # not in the index, or no AMENT_PREFIX_PATH (pip install)
             pass
     except ImportError:
         pass
@@ -86,17 +88,22 @@ def plan(args: argparse.Namespace) -> list[Child]:
                      "real_time_factor": args.real_time_factor}
     if args.duration is not None:
         sim_overrides["duration"] = float(args.duration)
+    # Lockstep waits for exact pairs (a wall-time hiccup must not make one stale); real time must not wait.
+    pairing_timeout = 2.0 if args.lockstep else 0.05
+    # Only the driver is in the lockstep chain; other estimators may lag and must not lose samples.
+    queue_depth = 20000 if args.lockstep else 10
     children = []
     for name in args.estimators:
         children.append(Child(f"{name}_estimator", [str(bindir / "estimator"), *_ros_args(
             f"{name}_estimator", args.namespace, [config_file("agno_estimator", "estimator.yaml")],
-            {"estimator": name, "use_sim_time": True}, {})]))
+            {"estimator": name, "use_sim_time": True, "control_timeout": pairing_timeout,
+             "queue_depth": queue_depth}, {})]))
     children.append(Child("admittance", [str(bindir / "admittance"), *_ros_args(
-        "admittance", args.namespace, [config_file("agno_controller", "admittance.yaml")], {"use_sim_time": True},
-        {"wrench_estimate": f"wrench/{args.driver}"})]))
+        "admittance", args.namespace, [config_file("agno_controller", "admittance.yaml")],
+        {"use_sim_time": True, "start_pose": "[0.0,0.0,0.0,0.0]"}, {"wrench_estimate": f"wrench/{args.driver}"})]))
     children.append(Child("controller", [str(bindir / "controller"), *_ros_args(
-        "controller", args.namespace, [config_file("agno_controller", "controller.yaml")], {"use_sim_time": True},
-        {})]))
+        "controller", args.namespace, [config_file("agno_controller", "controller.yaml")],
+        {"use_sim_time": True, "reference_timeout": pairing_timeout}, {})]))
     children.append(Child("plant_sim", [str(bindir / "plant_sim"), *_ros_args(
         "plant_sim", args.namespace, [config_file("agno_sim_node", "plant_sim.yaml")], sim_overrides, {})]))
     return children
@@ -155,7 +162,7 @@ class Monitor:
         self.context = Context()
         rclpy.init(context=self.context, signal_handler_options=rclpy.SignalHandlerOptions.NO)
         self.node = Node("agno_launch_monitor", namespace=namespace, context=self.context)
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)  # never drop a sample to score
         self.samples: dict[str, dict[float, list[float]]] = {name: {} for name in ["truth", *estimators]}
         self.cost: dict[str, float] = {}
         for name in self.samples:
@@ -179,6 +186,22 @@ class Monitor:
 
     def spin_once(self, timeout: float) -> None:
         self.executor.spin_once(timeout_sec=timeout)
+
+    def graph_ready(self, namespace: str, estimators: list[str]) -> bool:
+        """Every link of the loop is visible: odometry readers, estimate, reference and command writers."""
+        ns = namespace.rstrip("/")
+        node = self.node
+        return (node.count_subscribers(f"{ns}/odom") >= len(estimators) + 1
+                and all(node.count_publishers(f"{ns}/wrench/{name}") >= 1 for name in estimators)
+                and node.count_subscribers(f"{ns}/control") >= len(estimators)
+                and node.count_publishers(f"{ns}/reference") >= 1
+                and all(node.count_publishers(f"{ns}/uav{j}/command") >= 1 for j in (1, 2)))
+
+    def caught_up(self) -> bool:
+        """Every estimator has answered the last truth sample."""
+        truth = self.samples["truth"]
+        last = max(truth) if truth else None
+        return last is not None and all(last in series for series in self.samples.values())
 
     def table(self) -> tuple[dict, dict[str, int]]:
         """(metrics table of every estimator with samples, number of stamps paired with truth per estimator)."""
@@ -213,6 +236,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--estimators", default="agno,ekf", help="comma-separated estimator names")
     parser.add_argument("--driver", default="agno", help="estimator that drives the admittance loop")
     parser.add_argument("--out", type=Path, default=None, help="write metrics.json here")
+    parser.add_argument("--executor", choices=("single", "events"), default="single",
+                        help="rclpy executor of every node: events = the experimental EventsExecutor (faster)")
     args = parser.parse_args(argv)
     args.estimators = list(dict.fromkeys([args.driver, *[n for n in args.estimators.split(",") if n]]))
     unknown = [n for n in args.estimators if n not in available_estimators()]
@@ -229,32 +254,41 @@ def main(argv: list[str] | None = None) -> int:
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE=env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
     env["PYTHONUNBUFFERED"] = "1"
+    env["AGNO_EXECUTOR"] = args.executor
     children = plan(args)
     interrupted = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: interrupted.set())
     monitor = Monitor(args.namespace, args.estimators)
     started = time.monotonic()
+    *nodes, sim = children
     try:
-        for child in children:
+        for child in nodes:
             start(child, env)
-        sim = children[-1]
-        while not interrupted.is_set():
+        # Start the simulator once the loop is connected, so no early sample goes unanswered.
+        deadline = time.monotonic() + GRAPH_TIMEOUT_S
+        while not interrupted.is_set() and time.monotonic() < deadline and not monitor.graph_ready(
+                args.namespace, args.estimators) and all(c.process.poll() is None for c in nodes):
             monitor.spin_once(0.05)
-            if sim.process.poll() is not None or any(c.process.poll() is not None for c in children):
-                break
-        # Drain what is still in flight before stopping the rest.
-        drain_until = time.monotonic() + 1.0
-        while time.monotonic() < drain_until:
-            monitor.spin_once(0.02)
+        if not interrupted.is_set():
+            start(sim, env)
+        while not interrupted.is_set() and all(c.process.poll() is None for c in children):
+            monitor.spin_once(0.05)
+        # Let lagging estimators finish the samples already sent (no new sample for DRAIN_S: give up).
+        last_count, last_change = -1, time.monotonic()
+        while not interrupted.is_set() and not monitor.caught_up() and time.monotonic() - last_change < DRAIN_S:
+            monitor.spin_once(0.05)
+            count = sum(len(v) for v in monitor.samples.values())
+            if count != last_count:
+                last_count, last_change = count, time.monotonic()
     finally:
         stop(children)
     wall = time.monotonic() - started
-    sim = children[-1]
     # Abnormal: any node other than the simulator that ended on its own, the simulator ending non-zero,
     # or a node that crashed while being stopped.
-    died = [c.name for c in children if (not c.stopping and (c is not sim or c.process.returncode != 0))
-            or (c.stopping and c.process.returncode not in (0, -signal.SIGINT, -signal.SIGTERM, -signal.SIGKILL))]
+    died = [c.name for c in children if c.process is not None and (
+            (not c.stopping and (c is not sim or c.process.returncode != 0))
+            or (c.stopping and c.process.returncode not in (0, -signal.SIGINT, -signal.SIGTERM, -signal.SIGKILL)))]
     tables, counts = monitor.table()
     monitor.close()
     print(f"agno-launch: {args.scenario}, {'lockstep' if args.lockstep else 'real time'}, "

@@ -51,15 +51,14 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-import rclpy
 from agno_estimator.parameters import ParameterSpec, ParameterTable
+from agno_estimator.runtime import run
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -341,35 +340,8 @@ class PlantSimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run until the scenario is done (exit 0), Ctrl-C / SIGTERM (exit 0) or invalid parameters (exit 2).
-
-    rclpy's signal handlers shut the context down; whatever that interrupts (even the node's construction)
-    ends the run cleanly."""
-    rclpy.init(args=args)
-    node, code = None, 0
-    try:
-        executor = SingleThreadedExecutor()
-        node = PlantSimNode()
-        executor.add_node(node)
-        while rclpy.ok() and not node.finished:
-            executor.spin_once(timeout_sec=0.1)
-        if node.finished and rclpy.ok():
-            node.flush()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as err:
-        if not rclpy.ok():
-            pass  # a signal shut the context down mid-way: a clean stop
-        elif isinstance(err, ValueError):
-            print(f"plant_sim: {err}", file=sys.stderr)
-            code = 2
-        else:
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run until the scenario is done (exit 0), Ctrl-C / SIGTERM (exit 0) or invalid parameters (exit 2)."""
+    return run(PlantSimNode, args, "plant_sim", done=lambda node: node.finished, finish=lambda node: node.flush())
 
 
 if __name__ == "__main__":

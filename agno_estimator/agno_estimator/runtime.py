@@ -1,0 +1,66 @@
+"""The one main() runner of every agno node process.
+
+rclpy.init, build the node, spin until Ctrl-C / SIGTERM / external shutdown (or until ``done()``), clean up.
+Exit status 0 (also when a signal arrives during start-up), 2 if the node refused its start-up parameters
+(the ParameterTable's reason is printed).
+
+Executor: rclpy's SingleThreadedExecutor by default; ``AGNO_EXECUTOR=events`` selects rclpy's experimental
+EventsExecutor, whose C++ event queue is about twice as fast here (the lockstep loop is a chain of four
+nodes, so this sets the run's speed) but which once crashed (SIGSEGV) while shutting down in our tests.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable
+
+import rclpy
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+
+def make_executor(context=None) -> Executor:
+    choice = os.environ.get("AGNO_EXECUTOR", "single")
+    if choice == "single":
+        return SingleThreadedExecutor(context=context)
+    if choice != "events":
+        raise ValueError(f"AGNO_EXECUTOR must be 'events' or 'single', got {choice!r}")
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor(context=context)
+
+
+def run(make_node: Callable[[], Node], args: list[str] | None = None, name: str = "node",
+        done: Callable[[Node], bool] | None = None, finish: Callable[[Node], None] | None = None) -> int:
+    """Run one node; ``done(node)`` ends the spin early (checked every 0.1 s), then ``finish(node)`` runs."""
+    rclpy.init(args=args)  # installs rclpy's SIGINT/SIGTERM handlers: they shut the context down
+    executor = node = None
+    status = 0
+    try:
+        executor = make_executor()
+        node = make_node()
+        executor.add_node(node)
+        # spin_once in a loop, not spin(): the EventsExecutor's spin() does not return when a signal shuts
+        # the context down.
+        while rclpy.ok() and not (done is not None and done(node)):
+            executor.spin_once(timeout_sec=0.1)
+        if rclpy.ok() and finish is not None:
+            finish(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as err:
+        if not rclpy.ok():
+            pass  # the context was shut down (a signal) mid-way: a clean stop
+        elif isinstance(err, ValueError):
+            print(f"{name}: {err}", file=sys.stderr)
+            status = 2
+        else:
+            raise
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
