@@ -13,7 +13,7 @@ PKG_META := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/pyproject.toml
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND ?= Agg
 
-.PHONY: venv test demo bench sweep lint
+.PHONY: venv test demo sim bench sweep lint
 
 venv: $(STAMP)
 
@@ -31,8 +31,13 @@ $(STAMP): requirements.txt $(PKG_META) | $(PY)
 test: venv
 	$(PY) -m pytest -q test
 
+# The main job: the ROS 2 node suite on paper70 (noisy, lockstep), scored from the topics.
 demo: venv
-	$(VENV)/bin/agno-sim --scenario paper70 --noise --out out/demo
+	$(VENV)/bin/agno-launch --scenario paper70 --estimators agno,agno_tuned,ekf --out out/demo
+
+# The same closed loop offline (no ROS): metrics, logs and figures.
+sim: venv
+	$(VENV)/bin/agno-sim --scenario paper70 --noise --out out/sim
 
 # Benchmarks are test/bench/bench_*.py; the tuning sweep (minutes) has its own target.
 bench: venv

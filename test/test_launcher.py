@@ -1,0 +1,112 @@
+"""agno-launch: a short real multi-process run (every topic publishes, scores match agno-sim, the process
+tree ends clean) and a SIGTERM mid-run (clean stop, no orphans)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import ros_context, spin_until
+from rosgraph_msgs.msg import Clock
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from agno_msgs_free_pkg.cli import main as agno_sim
+
+BIN = Path(sys.executable).parent
+TOPICS = {"odom": Odometry, "control": WrenchStamped, "reference": MultiDOFJointTrajectory,
+          "uav1/command": WrenchStamped, "uav2/command": WrenchStamped, "wrench/truth": WrenchStamped,
+          "wrench/agno": WrenchStamped, "wrench/ekf": WrenchStamped}
+
+pytestmark = pytest.mark.skipif(not (BIN / "agno-launch").is_file(), reason="agno-launch not installed")
+
+
+def processes_with(marker: str) -> list[int]:
+    """PIDs whose command line contains marker (the test's unique namespace)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            try:
+                if marker in (entry / "cmdline").read_bytes().decode(errors="replace"):
+                    pids.append(int(entry.name))
+            except OSError:
+                pass
+    return pids
+
+
+def launch(namespace: str, *args: str) -> tuple[subprocess.Popen, list[str]]:
+    """Start agno-launch; returns it once its controller node is up (the simulator starts after the graph is
+    connected), with the output lines read so far."""
+    proc = subprocess.Popen([str(BIN / "agno-launch"), "--namespace", namespace, *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if line.startswith("[controller]") and "ready" in line:
+            break
+    return proc, lines
+
+
+def listen(context, executor, namespace):
+    node = Node("launch_test_listener", namespace=namespace, context=context)
+    executor.add_node(node)
+    seen = dict.fromkeys([*TOPICS, "/clock", "/diagnostics"], 0)
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    for topic, kind in [*TOPICS.items(), ("/clock", Clock), ("/diagnostics", DiagnosticArray)]:
+        node.create_subscription(kind, topic, lambda _m, t=topic: seen.__setitem__(t, seen[t] + 1),
+                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+                                 if topic == "/clock" else qos)
+    return seen
+
+
+def test_short_run_publishes_everything_scores_like_agno_sim_and_ends_clean(tmp_path):
+    namespace = f"/launch_test_{os.getpid()}"
+    proc, head = launch(namespace, "--duration", "2", "--estimators", "agno,ekf", "--out", str(tmp_path / "ros"))
+    try:
+        with ros_context() as (context, executor):
+            seen = listen(context, executor, namespace)
+            spin_until(executor, lambda: proc.poll() is not None, timeout=120)
+        out, _ = proc.communicate(timeout=30)
+        out = "".join(head) + out
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, out
+    assert all(count > 0 for count in seen.values()), seen
+    assert "samples paired: agno 201, ekf 201; truth 201" in out, out
+    assert any(line.startswith("[plant_sim]") for line in out.splitlines())  # logs forwarded with prefixes
+    ros = json.loads((tmp_path / "ros" / "metrics.json").read_text())
+    assert agno_sim(["--noise", "--duration", "2", "--estimators", "agno,ekf", "--no-figures",
+                     "--out", str(tmp_path / "offline")]) == 0
+    offline = json.loads((tmp_path / "offline" / "metrics.json").read_text())
+    for name in ("agno", "ekf"):  # lockstep over ROS reproduces the offline run
+        for channel, value in offline[name]["rmse"].items():
+            assert ros[name]["rmse"][channel] == pytest.approx(value, rel=1e-9, abs=1e-12)
+    assert processes_with(namespace) == []  # the launcher waited for (and reaped) every node
+
+
+def test_sigterm_stops_every_node(tmp_path):
+    namespace = f"/launch_term_{os.getpid()}"
+    proc, _ = launch(namespace, "--estimators", "agno")
+    try:
+        with ros_context() as (context, executor):
+            seen = listen(context, executor, namespace)
+            assert spin_until(executor, lambda: seen["wrench/agno"] > 20 or proc.poll() is not None, timeout=60)
+        assert proc.poll() is None
+        children = processes_with(namespace)
+        assert len(children) >= 5  # launcher + simulator, estimator, admittance, controller
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=40)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, out
+    assert "ended abnormally" not in out, out
+    assert processes_with(namespace) == []
