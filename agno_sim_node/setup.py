@@ -11,6 +11,7 @@ data_files = [
 config_files = sorted(glob("config/*.yaml"))
 if config_files:
     data_files.append(("share/" + package_name + "/config", config_files))
+data_files.append(("share/" + package_name + "/launch", sorted(glob("launch/*.launch.py"))))
 
 setup(
     name=package_name,

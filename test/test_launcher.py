@@ -110,3 +110,20 @@ def test_sigterm_stops_every_node(tmp_path):
     assert proc.returncode == 130, out
     assert "ended abnormally" not in out, out
     assert processes_with(namespace) == []
+
+
+def test_ros2_launch_file_names_installed_executables_and_configs():
+    """launch/agno_system.launch.py needs the `launch` package (not a wheel) to run; check what it can be
+    checked for here: it compiles, and every executable and YAML it names exists."""
+    import ast
+    import re
+
+    source = (Path(__file__).parents[1] / "agno_sim_node" / "launch" / "agno_system.launch.py").read_text()
+    tree = ast.parse(source)
+    executables = {kw.value.value for node in ast.walk(tree) if isinstance(node, ast.Call)
+                   for kw in node.keywords if kw.arg == "executable"}
+    assert executables == {"estimator", "admittance", "controller", "plant_sim"}
+    assert all((BIN / exe).is_file() for exe in executables)
+    root = Path(__file__).parents[1]
+    for package, name in re.findall(r'_config\("(\w+)", "([\w.]+)"\)', source):
+        assert (root / package / "config" / name).is_file(), (package, name)
