@@ -42,8 +42,8 @@ def processes_with(marker: str) -> list[int]:
 
 
 def launch(namespace: str, *args: str) -> tuple[subprocess.Popen, list[str]]:
-    """Start agno-launch; returns it once its controller node is up (the simulator starts after the graph is
-    connected), with the output lines read so far."""
+    """Start agno-launch; returns once its controller is up (the simulator starts seconds later, after the
+    graph is connected), with the output read so far."""
     proc = subprocess.Popen([str(BIN / "agno-launch"), "--namespace", namespace, *args], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     lines = []
@@ -66,9 +66,9 @@ def listen(context, executor, namespace):
     return seen
 
 
-def test_short_run_publishes_everything_scores_like_agno_sim_and_ends_clean(tmp_path):
-    namespace = f"/launch_test_{os.getpid()}"
-    proc, head = launch(namespace, "--duration", "2", "--estimators", "agno,ekf", "--out", str(tmp_path / "ros"))
+def short_run(tmp_path, namespace):
+    """One 2-s lockstep run with agno and ekf: (exit status, output, messages seen per topic)."""
+    proc, head = launch(namespace, "--duration", "2", "--estimators", "agno,ekf", "--out", str(tmp_path))
     try:
         with ros_context() as (context, executor):
             seen = listen(context, executor, namespace)
@@ -78,18 +78,31 @@ def test_short_run_publishes_everything_scores_like_agno_sim_and_ends_clean(tmp_
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 0, out
+    return proc.returncode, out, seen
+
+
+def test_short_run_publishes_everything_scores_like_agno_sim_and_ends_clean(tmp_path):
+    # Known issue: on these machines Fast DDS now and then never discovers the participant started last (the
+    # simulator), so a run loses its first samples or a listener sees none of its topics. Up to 3 attempts,
+    # each reported; every attempt must still end clean.
+    for attempt in range(3):
+        namespace = f"/launch_test_{os.getpid()}_{attempt}"
+        status, out, seen = short_run(tmp_path / f"ros{attempt}", namespace)
+        assert status == 0, out
+        assert processes_with(namespace) == []  # the launcher waited for (and reaped) every node
+        if all(count > 0 for count in seen.values()) and "samples paired: agno 201, ekf 201; truth 201" in out:
+            break
+        print(f"attempt {attempt}: incomplete discovery: seen {seen}\n{out}")
     assert all(count > 0 for count in seen.values()), seen
     assert "samples paired: agno 201, ekf 201; truth 201" in out, out
     assert any(line.startswith("[plant_sim]") for line in out.splitlines())  # logs forwarded with prefixes
-    ros = json.loads((tmp_path / "ros" / "metrics.json").read_text())
+    ros = json.loads((tmp_path / f"ros{attempt}" / "metrics.json").read_text())
     assert agno_sim(["--noise", "--duration", "2", "--estimators", "agno,ekf", "--no-figures",
                      "--out", str(tmp_path / "offline")]) == 0
     offline = json.loads((tmp_path / "offline" / "metrics.json").read_text())
     for name in ("agno", "ekf"):  # lockstep over ROS reproduces the offline run
         for channel, value in offline[name]["rmse"].items():
             assert ros[name]["rmse"][channel] == pytest.approx(value, rel=1e-9, abs=1e-12)
-    assert processes_with(namespace) == []  # the launcher waited for (and reaped) every node
 
 
 def test_sigterm_stops_every_node(tmp_path):

@@ -16,7 +16,8 @@ Topics (relative; all state topics reliable, keep-last 10, volatile: see ``node_
 
 Per estimate stamped t: ``AdmittanceFilter.update(t, [f_x, f_y, f_z, m_z], desired)`` and publish; this is
 exactly the offline loop's ``filt.update(t, world_channels(est, eta_m[3:]))``. A non-finite estimate is a
-hold update. An estimate whose stamp is not newer than the last update (duplicate, late) is dropped
+hold update. An estimate stamped like the last update (re-sent in lockstep) makes the node re-send that
+reference; one whose stamp is older than the last update (late) is dropped
 and counted. Stale estimate: a timer at ``rate`` Hz on the node clock (sim time with use_sim_time)
 checks the age of the last estimate (node-clock time since it arrived); beyond ``estimate_timeout`` it
 runs hold updates (brake to rest at the acceleration limit) at t = now and publishes them stamped now.
@@ -122,7 +123,8 @@ class AdmittanceNode(Node):
         self._stale_timer = None
         self.holding = False
         self.counts = dict.fromkeys(("estimates", "desired", "updates", "hold_updates", "non_finite",
-                                     "wrong_frame", "dropped_old", "dropped_early", "stale_checks"), 0)
+                                     "wrong_frame", "dropped_old", "dropped_early", "stale_checks", "resent"), 0)
+        self._last_reference = None
         self._pub = self.create_publisher(MultiDOFJointTrajectory, "reference", STATE_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.table = ParameterTable(self, SPECS, build_settings, self._apply)
@@ -193,6 +195,12 @@ class AdmittanceNode(Node):
 
     def _process(self, msg: WrenchStamped) -> None:
         t = stamp_to_seconds(msg.header.stamp)
+        if t == self._last_t and self._last_reference is not None:
+            # The estimate re-sent for a lockstep step: re-send its reference, in case it was lost while the
+            # graph was still connecting (the controller waits for exactly this stamp).
+            self.counts["resent"] += 1
+            self._pub.publish(self._last_reference)
+            return
         if self._last_t is not None and t <= self._last_t:
             self.counts["dropped_old"] += 1
             self.get_logger().warning(f"estimate stamped {t:.6f} s is not newer than the reference ({self._last_t:.6f}"
@@ -211,7 +219,8 @@ class AdmittanceNode(Node):
         self._last_t = t
         self.counts["updates"] += 1
         self.counts["hold_updates"] += int(hold)
-        self._pub.publish(trajectory_from_reference(ref, stamp))
+        self._last_reference = trajectory_from_reference(ref, stamp)
+        self._pub.publish(self._last_reference)
 
     def _on_stale_timer(self) -> None:
         self.counts["stale_checks"] += 1

@@ -17,7 +17,8 @@ Stamp contract (the offline loop of agno_msgs_free_pkg.simulation.run_closed_loo
     each); an odometry sample waits up to ``control_timeout`` s (wall) for its control, then is processed
     with the latest control received (stamped at or before the newest odometry) and counted stale. Before
     any control has arrived the hover input u = [m g, 0, 0, 0] is used (the offline loop's initial u).
-    Odometry stamped like the newest one accepted (the simulator re-sends in lockstep) is ignored. Odometry
+    Odometry stamped like the newest one accepted (the simulator re-sends in lockstep) is not estimated again;
+    its estimate, if already published, is re-sent (it may have been lost while the graph connected). Odometry
     whose stamp goes backwards (a bag loop, a restarted simulator) resets the estimator and the pairing and
     is logged; until the control stream has gone back too, controls stamped after the newest odometry are
     dropped as leftovers of the old run.
@@ -223,6 +224,7 @@ class EstimatorNode(Node):
                                       "stale_pairs", "rejected_inputs", "duplicates_ignored", "resets",
                                       "stale_controls_dropped", "rebuilds"), 0)
         self._await_control_loop = False
+        self._last_out_ns: int | None = None  # stamp of the estimate in self._out
         self._update_seconds = 0.0
         self._input_age = math.nan
         self._input_age_max = math.nan
@@ -291,8 +293,10 @@ class EstimatorNode(Node):
         self._counts["odometry_received"] += 1
         key = stamp_to_ns(msg.header.stamp)
         if self._newest is not None and key <= self._newest:
-            if key == self._newest:  # re-sent (lockstep) or duplicated
+            if key == self._newest:  # re-sent (lockstep) or duplicated: not estimated twice
                 self._counts["duplicates_ignored"] += 1
+                if self._last_out_ns == key:  # re-send the answer, in case it was lost while connecting
+                    self._publisher.publish(self._out)
                 return
             self._restart(self._newest, key)
         self._newest = key
@@ -360,6 +364,7 @@ class EstimatorNode(Node):
         if not age <= self._input_age_max:  # also replaces nan
             self._input_age_max = age
         self._publisher.publish(fill_wrench_msg(self._out, stamp, wrench, eta[3:], self._settings.wrench_frame))
+        self._last_out_ns = pair.stamp
 
     def _restart(self, last: int, key: int) -> None:
         """Odometry went back in time: process what is queued, then start the estimator and pairing afresh."""

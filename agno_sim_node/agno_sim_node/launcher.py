@@ -37,6 +37,7 @@ from agno_msgs_free_pkg.scenarios import SCENARIOS
 
 GRACE_S = 5.0  # s per stop signal before the next, stronger one
 GRAPH_TIMEOUT_S = 30.0  # s to wait for the nodes to discover each other before starting the simulator
+SETTLE_S = 2.0  # s between a connected graph and the simulator's start (endpoint matching completes)
 DRAIN_S = 3.0  # s without a new sample after which the end-of-run drain gives up
 
 
@@ -85,7 +86,7 @@ def plan(args: argparse.Namespace) -> list[Child]:
     """The processes to start, in start order (the simulator last, so subscribers are up first)."""
     bindir = Path(sys.executable).parent
     sim_overrides = {"scenario": args.scenario, "noise": args.noise, "seed": args.seed, "lockstep": args.lockstep,
-                     "real_time_factor": args.real_time_factor}
+                     "real_time_factor": args.real_time_factor, "truth_subscribers": 1}  # our monitor
     if args.duration is not None:
         sim_overrides["duration"] = float(args.duration)
     # Lockstep waits for exact pairs (a wall-time hiccup must not make one stale); real time must not wait.
@@ -162,7 +163,7 @@ class Monitor:
         self.context = Context()
         rclpy.init(context=self.context, signal_handler_options=rclpy.SignalHandlerOptions.NO)
         self.node = Node("agno_launch_monitor", namespace=namespace, context=self.context)
-        qos = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)  # never drop a sample to score
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)  # never drop a sample to score
         self.samples: dict[str, dict[float, list[float]]] = {name: {} for name in ["truth", *estimators]}
         self.cost: dict[str, float] = {}
         for name in self.samples:
@@ -196,6 +197,16 @@ class Monitor:
                 and node.count_subscribers(f"{ns}/control") >= len(estimators)
                 and node.count_publishers(f"{ns}/reference") >= 1
                 and all(node.count_publishers(f"{ns}/uav{j}/command") >= 1 for j in (1, 2)))
+
+    def wait(self, condition, children: list[Child], interrupted: threading.Event) -> bool:
+        """Spin until condition() (or GRAPH_TIMEOUT_S, a signal, or one of children exiting)."""
+        deadline = time.monotonic() + GRAPH_TIMEOUT_S
+        while not condition():
+            if interrupted.is_set() or time.monotonic() > deadline or any(c.process.poll() is not None
+                                                                          for c in children):
+                return False
+            self.spin_once(0.05)
+        return True
 
     def caught_up(self) -> bool:
         """Every estimator has answered the last truth sample."""
@@ -265,11 +276,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for child in nodes:
             start(child, env)
-        # Start the simulator once the loop is connected, so no early sample goes unanswered.
-        deadline = time.monotonic() + GRAPH_TIMEOUT_S
-        while not interrupted.is_set() and time.monotonic() < deadline and not monitor.graph_ready(
-                args.namespace, args.estimators) and all(c.process.poll() is None for c in nodes):
-            monitor.spin_once(0.05)
+        # Start the simulator once the loop is connected (as the monitor sees the graph) and every pair of
+        # endpoints had SETTLE_S to match, so the first samples are answered exactly.
+        if monitor.wait(lambda: monitor.graph_ready(args.namespace, args.estimators), nodes, interrupted):
+            settle = time.monotonic() + SETTLE_S
+            monitor.wait(lambda: time.monotonic() > settle, nodes, interrupted)
         if not interrupted.is_set():
             start(sim, env)
         while not interrupted.is_set() and all(c.process.poll() is None for c in children):

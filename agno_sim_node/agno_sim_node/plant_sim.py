@@ -100,6 +100,9 @@ SPECS = (
     ParameterSpec("substeps", 2, "RK4 substeps per plant step", range=(1, 1000)),
     ParameterSpec("republish_period", 0.5, "lockstep: wall seconds between re-sends of the unanswered odom "
                   "(same stamp); 0 = never", range=(0.0, 3600.0)),
+    ParameterSpec("truth_subscribers", 0, "lockstep: hold the first step until wrench/truth has this many "
+                  "matched subscriptions (a scoring monitor must not miss the start)", range=(0, 1000),
+                  read_only=True),
 )
 
 
@@ -258,6 +261,8 @@ class PlantSimNode(Node):
             self._held[j], self._held_stamp[j] = command, stamp
         self._pending[j] = command
         if self.lockstep and all(self._pending[i] is not None for i in UAVS):
+            if self.runner.k == 0 and self._pub_truth.get_subscription_count() < self.runner.config.truth_subscribers:
+                return  # re-sends continue; the controller's re-sent answers retry this
             self._advance(np.concatenate([self._pending[i] for i in UAVS]))
 
     def _advance(self, u_q: np.ndarray) -> None:

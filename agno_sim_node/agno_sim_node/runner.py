@@ -44,13 +44,14 @@ class SimConfig:
     duration: float = 0.0
     substeps: int = 2
     republish_period: float = 0.5
+    truth_subscribers: int = 0
     noise_model: MeasurementNoise = field(default_factory=MeasurementNoise)
 
     def __post_init__(self) -> None:
         for name, kind in (("scenario", str), ("noise", bool), ("lockstep", bool)):
             if not isinstance(getattr(self, name), kind):
                 raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
-        for name in ("seed", "substeps"):
+        for name in ("seed", "substeps", "truth_subscribers"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool):
                 raise TypeError(f"{name} must be an integer, got {value!r}")
