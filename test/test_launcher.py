@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from agno_msgs_free_pkg.cli import main as agno_sim
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
@@ -17,8 +18,6 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from ros_helpers import ros_context, spin_until
 from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory
-
-from agno_msgs_free_pkg.cli import main as agno_sim
 
 BIN = Path(sys.executable).parent
 TOPICS = {"odom": Odometry, "control": WrenchStamped, "reference": MultiDOFJointTrajectory,

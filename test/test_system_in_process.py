@@ -4,11 +4,6 @@ run reproduces the offline closed loop (agno-sim) exactly."""
 import time
 
 import numpy as np
-from geometry_msgs.msg import WrenchStamped
-from rclpy.node import Node
-from rclpy.parameter import Parameter
-from ros_helpers import ros_context, spin_until
-
 from agno_controller.admittance_node import AdmittanceNode
 from agno_controller.controller_node import ControllerNode
 from agno_estimator.estimator_node import EstimatorNode
@@ -16,6 +11,10 @@ from agno_msgs_free_pkg.metrics import metrics_table
 from agno_msgs_free_pkg.scenarios import MeasurementNoise, get_scenario
 from agno_msgs_free_pkg.simulation import run_closed_loop
 from agno_sim_node.plant_sim import PlantSimNode
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from ros_helpers import ros_context, spin_until
 
 DURATION = 3.0
 ESTIMATORS = ("agno", "agno_tuned", "ekf")
