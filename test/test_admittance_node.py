@@ -120,10 +120,16 @@ def test_references_equal_the_filter_run_directly():
                 body.header.frame_id = "base_link"
                 send(executor, node, peer, "wrench_estimate", body, "estimates")
                 assert node.counts["wrong_frame"] == 1
-            if k == 30:  # duplicate stamp: dropped, nothing published
+            if k == 30:  # duplicate stamp (lockstep re-send): its reference is re-sent unchanged
+                expect_refs(executor, peer, len(sent))
                 send(executor, node, peer, "wrench_estimate", estimate(k, [9.0, 9.0, 9.0, 9.0]), "estimates")
+                expect_refs(executor, peer, len(sent) + 1)
+                assert peer.refs[-1] == peer.refs[-2]
+                peer.refs.pop()
+            if k == 31:  # an older stamp: dropped, nothing published
+                send(executor, node, peer, "wrench_estimate", estimate(k - 5, [9.0, 9.0, 9.0, 9.0]), "estimates")
         expect_refs(executor, peer, len(sent))
-        assert node.counts["dropped_old"] == 1 and node.counts["non_finite"] == 1
+        assert node.counts["dropped_old"] == 1 and node.counts["resent"] == 1 and node.counts["non_finite"] == 1
 
         filt = AdmittanceFilter(AdmittanceConfig(), cv.odometry_to_state(start_odom)[1])
         assert filt.reference().eta[[0, 1, 2, 5]] == pytest.approx(eta0[[0, 1, 2, 5]], abs=1e-12)

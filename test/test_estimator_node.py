@@ -102,10 +102,22 @@ class Rig:
         (self.odom if is_odom else self.control).publish(msg)
         assert spin_until(self.executor, lambda: all(n.stats()[key] > b for n, b in zip(self.nodes, before)), 5.0)
 
+    def unique(self, name: str) -> list[WrenchStamped]:
+        """Outputs with re-sends (answers to re-sent odometry) removed; a re-send must equal the original."""
+        out, seen = [], {}
+        for msg in self.outputs[name]:
+            key = cv.stamp_to_ns(msg.header.stamp)
+            if key in seen:
+                assert msg == seen[key]
+            else:
+                seen[key] = msg
+                out.append(msg)
+        return out
+
     def wait_outputs(self, name: str, count: int) -> list[WrenchStamped]:
-        assert spin_until(self.executor, lambda: len(self.outputs[name]) >= count, 5.0), len(self.outputs[name])
+        assert spin_until(self.executor, lambda: len(self.unique(name)) >= count, 5.0), len(self.unique(name))
         spin_until(self.executor, lambda: False, 0.0)
-        return self.outputs[name]
+        return self.unique(name)
 
 
 def shuffled(pairs, rng) -> list:
@@ -201,6 +213,8 @@ def test_duplicates_ignored_and_time_going_backwards_resets():
             rig.send(control)
         assert len(rig.wait_outputs("agno", 6)) == 6
         assert node.stats()["duplicates_ignored"] == 6 and node.stats()["resets"] == 0
+        # A duplicate is answered by re-sending its estimate once that estimate exists.
+        assert 6 < len(rig.outputs["agno"]) <= 12
         rig.send(again[0][0])  # bag loop: back to t = 0
         rig.send(first[-1][1])  # a control of the old run still in flight: dropped
         for k, (odom, control) in enumerate(again):

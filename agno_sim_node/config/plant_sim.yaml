@@ -11,3 +11,4 @@
     duration: 0.0            # s; 0 = the scenario's duration
     substeps: 2              # RK4 substeps per step
     republish_period: 0.5    # s wall; lockstep re-send of the unanswered odom (0 = never)
+    truth_subscribers: 0     # lockstep: hold the first step until wrench/truth has this many subscribers
