@@ -103,14 +103,13 @@ class Rig:
         assert spin_until(self.executor, lambda: all(n.stats()[key] > b for n, b in zip(self.nodes, before)), 5.0)
 
     def unique(self, name: str) -> list[WrenchStamped]:
-        """Outputs with re-sends (answers to re-sent odometry) removed; a re-send must equal the original."""
-        out, seen = [], {}
+        """Outputs with re-sends (answers to re-sent odometry, right after the original) removed; a re-send
+        must equal the original."""
+        out = []
         for msg in self.outputs[name]:
-            key = cv.stamp_to_ns(msg.header.stamp)
-            if key in seen:
-                assert msg == seen[key]
+            if out and msg.header.stamp == out[-1].header.stamp:
+                assert msg == out[-1]
             else:
-                seen[key] = msg
                 out.append(msg)
         return out
 
