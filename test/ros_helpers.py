@@ -33,3 +33,14 @@ def spin_until(executor: SingleThreadedExecutor, condition: Callable[[], bool], 
     while not condition() and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.01)
     return condition()
+
+
+def pose_twist_of(msg) -> tuple:
+    """The raw fields of a nav_msgs/Odometry as (position, quaternion [w, x, y, z], v_body, omega_body)
+    arrays, to compare with model.pose_twist_from_eta."""
+    import numpy as np
+
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    return (np.array([p.x, p.y, p.z]), np.array([q.w, q.x, q.y, q.z]), np.array([lin.x, lin.y, lin.z]),
+            np.array([ang.x, ang.y, ang.z]))

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from agno_estimator.conversions import odometry_to_state, stamp_from_ns, stamp_to_ns, stamp_to_seconds
 from agno_msgs_free_pkg.model import euler_rate_matrix, pose_twist_from_eta, quaternion_from_euler, rotation_matrix
 from agno_msgs_free_pkg.scenarios import MeasurementNoise
 from agno_sim_node.conversions import (
@@ -11,13 +12,8 @@ from agno_sim_node.conversions import (
     command_from_msg,
     command_msg,
     diagnostic_array,
-    eta_from_odometry,
-    ns_from_time,
     odometry_msg,
     pose_covariance,
-    pose_twist_from_odometry,
-    seconds_from_time,
-    time_from_ns,
     truth_msg,
     twist_covariance,
     wrench_from_msg,
@@ -26,6 +22,7 @@ from agno_sim_node.conversions import (
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import Odometry
+from ros_helpers import pose_twist_of
 
 ETA = np.array([0.4, -1.2, 2.5, 0.2, -0.3, 1.1])
 ETA_DOT = np.array([0.3, -0.1, 0.2, 0.05, -0.4, 0.25])
@@ -33,17 +30,17 @@ ETA_DOT = np.array([0.3, -0.1, 0.2, 0.05, -0.4, 0.25])
 
 @pytest.mark.parametrize("ns", [0, 1, 999_999_999, 1_000_000_000, 10_000_000, 70 * 10 ** 9 + 5, 2 ** 40])
 def test_time_round_trip_is_exact(ns):
-    stamp = time_from_ns(ns)
+    stamp = stamp_from_ns(ns)
     assert isinstance(stamp, Time) and 0 <= stamp.nanosec < 10 ** 9
-    assert ns_from_time(stamp) == ns
-    assert seconds_from_time(stamp) == stamp.sec + stamp.nanosec / 1e9
-    assert seconds_from_time(stamp) == pytest.approx(ns / 1e9, rel=1e-15, abs=0)
-    assert ns_from_time(clock_msg(ns).clock) == ns
+    assert stamp_to_ns(stamp) == ns
+    assert stamp_to_seconds(stamp) == stamp.sec + stamp.nanosec / 1e9
+    assert stamp_to_seconds(stamp) == pytest.approx(ns / 1e9, rel=1e-15, abs=0)
+    assert stamp_to_ns(clock_msg(ns).clock) == ns
 
 
 def test_time_rejects_negative_stamps():
     with pytest.raises(ValueError, match=">= 0"):
-        time_from_ns(-1)
+        stamp_from_ns(-1)
 
 
 def test_odometry_fields_follow_rep105_and_the_core():
@@ -60,12 +57,12 @@ def test_odometry_fields_follow_rep105_and_the_core():
     np.testing.assert_allclose([lin.x, lin.y, lin.z], rot.T @ ETA_DOT[:3], rtol=0, atol=1e-15)
     np.testing.assert_allclose([ang.x, ang.y, ang.z], euler_rate_matrix(ETA[3:]) @ ETA_DOT[3:], rtol=0, atol=1e-15)
     # Exactly the core's conversion.
-    for got, want in zip(pose_twist_from_odometry(msg), pose_twist_from_eta(ETA, ETA_DOT)):
+    for got, want in zip(pose_twist_of(msg), pose_twist_from_eta(ETA, ETA_DOT)):
         assert got.tolist() == want.tolist()
 
 
 def test_odometry_round_trip_through_the_core():
-    eta, eta_dot = eta_from_odometry(odometry_msg(0, ETA, ETA_DOT))
+    eta, eta_dot = odometry_to_state(odometry_msg(0, ETA, ETA_DOT))[1:]
     np.testing.assert_allclose(eta, ETA, rtol=0, atol=1e-12)
     np.testing.assert_allclose(eta_dot, ETA_DOT, rtol=0, atol=1e-12)
 
@@ -91,7 +88,7 @@ def test_covariances_of_the_noise_model():
 
 def test_truth_wrench_in_world():
     msg = truth_msg(20_000_000, [1.0, -2.0, 3.0, 0.0, 0.0, 0.4])
-    assert msg.header.frame_id == "world" and ns_from_time(msg.header.stamp) == 20_000_000
+    assert msg.header.frame_id == "world" and stamp_to_ns(msg.header.stamp) == 20_000_000
     assert wrench_from_msg(msg).tolist() == [1.0, -2.0, 3.0, 0.0, 0.0, 0.4]
     with pytest.raises(ValueError, match=r"\(6,\)"):
         truth_msg(0, [1.0, 2.0])
@@ -100,7 +97,7 @@ def test_truth_wrench_in_world():
 def test_command_round_trip_and_layout():
     u = [18.5, 0.1, -0.2, 0.03]
     msg = command_msg(30_000_000, "uav2/base_link", u)
-    assert msg.header.frame_id == "uav2/base_link" and ns_from_time(msg.header.stamp) == 30_000_000
+    assert msg.header.frame_id == "uav2/base_link" and stamp_to_ns(msg.header.stamp) == 30_000_000
     f, m = msg.wrench.force, msg.wrench.torque
     assert [f.x, f.y, f.z, m.x, m.y, m.z] == [0.0, 0.0, 18.5, 0.1, -0.2, 0.03]
     assert command_from_msg(msg).tolist() == u
@@ -116,7 +113,7 @@ def test_command_round_trip_and_layout():
 def test_diagnostic_array():
     msg = diagnostic_array(1_500_000_000, "plant_sim: sim", "agno_sim", DiagnosticStatus.WARN, "waiting",
                            {"step": 3, "sim time [s]": "1.5"})
-    assert ns_from_time(msg.header.stamp) == 1_500_000_000
+    assert stamp_to_ns(msg.header.stamp) == 1_500_000_000
     (status,) = msg.status
     assert status.level == DiagnosticStatus.WARN and status.name == "plant_sim: sim"
     assert status.hardware_id == "agno_sim" and status.message == "waiting"

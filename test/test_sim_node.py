@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from agno_estimator.conversions import odometry_to_state, stamp_to_ns, stamp_to_seconds
 from agno_msgs_free_pkg.admittance import AdmittanceConfig, AdmittanceFilter
 from agno_msgs_free_pkg.allocation import ControlAllocator
 from agno_msgs_free_pkg.control import FlightController
@@ -23,11 +24,7 @@ from agno_msgs_free_pkg.scenarios import MeasurementNoise, get_scenario
 from agno_msgs_free_pkg.simulation import run_closed_loop
 from agno_sim_node.conversions import (
     command_msg,
-    eta_from_odometry,
-    ns_from_time,
     odometry_msg,
-    pose_twist_from_odometry,
-    seconds_from_time,
     wrench_from_msg,
 )
 from agno_sim_node.plant_sim import SPECS, STATE_QOS, PlantSimNode
@@ -37,7 +34,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_dict_from_yaml_file, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from ros_helpers import ros_context, spin_until
+from ros_helpers import pose_twist_of, ros_context, spin_until
 from rosgraph_msgs.msg import Clock
 
 pytestmark = pytest.mark.ros
@@ -78,7 +75,7 @@ class Peer:
         self.odom.append(msg)
         if self.answer is None:
             return
-        stamp = ns_from_time(msg.header.stamp)
+        stamp = stamp_to_ns(msg.header.stamp)
         if stamp not in self.answers:
             self.answers[stamp] = self.answer(stamp, msg)
         self.send(stamp, self.answers[stamp])
@@ -88,13 +85,13 @@ class Peer:
             self.pubs[j].publish(command_msg(stamp_ns, f"uav{j}/base_link", np.asarray(u_q)[4 * (j - 1):4 * j]))
 
     def stamps(self) -> list[int]:
-        return [ns_from_time(m.header.stamp) for m in self.odom]
+        return [stamp_to_ns(m.header.stamp) for m in self.odom]
 
     @staticmethod
     def _by_stamp(msgs) -> dict:
         out = {}
         for msg in msgs:
-            out.setdefault(ns_from_time(msg.header.stamp), msg)
+            out.setdefault(stamp_to_ns(msg.header.stamp), msg)
         return out
 
     def unique(self) -> dict[int, Odometry]:
@@ -134,9 +131,9 @@ def test_topics_frames_stamps_and_values_equal_the_core_conversion():
         unique = peer.unique()
         stamps = sorted(unique)
         assert stamps[:6] == [k * STEP_NS for k in range(6)]
-        truth_stamps = sorted({ns_from_time(m.header.stamp) for m in peer.truth})
+        truth_stamps = sorted({stamp_to_ns(m.header.stamp) for m in peer.truth})
         assert truth_stamps[:6] == stamps[:6]
-        clock_stamps = {ns_from_time(c.clock) for c in peer.clock}
+        clock_stamps = {stamp_to_ns(c.clock) for c in peer.clock}
         assert set(stamps[:6]) <= clock_stamps
         for msg in unique.values():
             assert msg.header.frame_id == "world" and msg.child_frame_id == "base_link"
@@ -147,7 +144,7 @@ def test_topics_frames_stamps_and_values_equal_the_core_conversion():
             assert spin_until(executor, lambda s=stamp: s in peer.unique() and s in peer.unique_truth())
             msg = peer.unique()[stamp]
             want = pose_twist_from_eta(state.eta(), state.eta_dot())
-            for got, ref in zip(pose_twist_from_odometry(msg), want):
+            for got, ref in zip(pose_twist_of(msg), want):
                 np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
             assert not any(msg.pose.covariance) and not any(msg.twist.covariance)
             t = stamp / 1e9
@@ -172,7 +169,7 @@ def test_topics_frames_stamps_and_values_equal_the_core_conversion():
         assert list(msg.twist.covariance) == list(odometry_msg(0, sample.eta_meas, sample.eta_dot_meas,
                                                                  noise).twist.covariance)
         assert msg.pose.covariance[0] == noise.position ** 2 and msg.pose.covariance[21] == noise.attitude ** 2
-        for got, ref in zip(pose_twist_from_odometry(msg), pose_twist_from_eta(sample.eta_meas, sample.eta_dot_meas)):
+        for got, ref in zip(pose_twist_of(msg), pose_twist_from_eta(sample.eta_meas, sample.eta_dot_meas)):
             np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
 
 
@@ -260,7 +257,7 @@ def test_hover_run_gives_the_trajectory_of_a_directly_stepped_plant():
         for k in range(31):
             eta_m, eta_dot_m = noise.sample(plant.state.eta(), plant.state.eta_dot(), rng)
             msg = peer.unique()[k * STEP_NS]
-            for got, want in zip(pose_twist_from_odometry(msg), pose_twist_from_eta(eta_m, eta_dot_m)):
+            for got, want in zip(pose_twist_of(msg), pose_twist_from_eta(eta_m, eta_dot_m)):
                 assert got.tolist() == want.tolist()  # identical, not just close
             assert wrench_from_msg(truth_by_stamp[k * STEP_NS]).tolist() == scenario.wrench(plant.time).tolist()
             if k < 30:
@@ -284,8 +281,8 @@ def test_ros_closed_loop_reproduces_the_offline_run():
     estimates = {}
 
     def control(stamp, msg):
-        t = seconds_from_time(msg.header.stamp)  # what the agno nodes feed the core
-        eta, eta_dot = eta_from_odometry(msg)
+        t = stamp_to_seconds(msg.header.stamp)  # what the agno nodes feed the core
+        eta, eta_dot = odometry_to_state(msg)[1:]
         estimates[stamp] = est.update(t, eta, eta_dot, state["u"])
         ref = filt.update(t, world_channels(estimates[stamp], eta[3:]))
         u_q = alloc.allocate_within(ctl.update(t, eta, eta_dot, ref))
@@ -297,7 +294,7 @@ def test_ros_closed_loop_reproduces_the_offline_run():
         sim = start(context, executor, duration=duration, republish_period=0.05)
         assert spin_until(executor, lambda: sim.finished)
         assert spin_until(executor, lambda: len(peer.unique_truth()) == 101)
-        odom = [eta_from_odometry(peer.unique()[k * STEP_NS]) for k in range(101)]
+        odom = [odometry_to_state(peer.unique()[k * STEP_NS])[1:] for k in range(101)]
         truth = np.array([wrench_from_msg(peer.unique_truth()[k * STEP_NS]) for k in range(101)])
     log = run_closed_loop(get_scenario("paper70").shortened(duration), ["agno"], noise=MeasurementNoise(),
                           rng=np.random.default_rng(0))

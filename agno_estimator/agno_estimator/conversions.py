@@ -47,7 +47,9 @@ def stamp_to_seconds(stamp: Time) -> float:
 
 
 def stamp_from_ns(ns: int) -> Time:
-    """Integer nanoseconds -> builtin_interfaces/Time."""
+    """Integer nanoseconds (>= 0) -> builtin_interfaces/Time."""
+    if int(ns) < 0:
+        raise ValueError(f"stamp_from_ns: stamps must be >= 0 ns, got {ns}")
     sec, nanosec = divmod(int(ns), _NS)
     return Time(sec=sec, nanosec=nanosec)
 

@@ -20,42 +20,21 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
-from agno_msgs_free_pkg.model import eta_from_pose_twist, euler_rate_matrix, pose_twist_from_eta
+from agno_estimator.conversions import odometry_from_state, stamp_from_ns
+from agno_msgs_free_pkg.model import euler_rate_matrix
 from agno_msgs_free_pkg.scenarios import MeasurementNoise
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 
-NS_PER_S = 1_000_000_000
 WORLD_FRAME = "world"
-BODY_FRAME = "base_link"
 
 
 # --------------------------------------------------------------------------- time
 
-def time_from_ns(ns: int) -> Time:
-    """builtin_interfaces/Time of a non-negative integer number of nanoseconds."""
-    ns = int(ns)
-    if ns < 0:
-        raise ValueError(f"time_from_ns: stamps must be >= 0 ns, got {ns}")
-    sec, nanosec = divmod(ns, NS_PER_S)
-    return Time(sec=sec, nanosec=nanosec)
-
-
-def ns_from_time(stamp: Time) -> int:
-    """Integer nanoseconds of a builtin_interfaces/Time (exact)."""
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
-
-
-def seconds_from_time(stamp: Time) -> float:
-    """Seconds (float) of a builtin_interfaces/Time: sec + nanosec / 1e9 (agno_estimator's convention)."""
-    return int(stamp.sec) + int(stamp.nanosec) / NS_PER_S
-
-
 def clock_msg(ns: int) -> Clock:
-    return Clock(clock=time_from_ns(ns))
+    return Clock(clock=stamp_from_ns(ns))
 
 
 # --------------------------------------------------------------------------- odometry
@@ -81,45 +60,20 @@ def twist_covariance(noise: MeasurementNoise | None, xi) -> list[float]:
     return cov.reshape(36).tolist()
 
 
-def odometry_msg(stamp_ns: int, eta, eta_dot, noise: MeasurementNoise | None = None,
-                 frame_id: str = WORLD_FRAME, child_frame_id: str = BODY_FRAME) -> Odometry:
-    """nav_msgs/Odometry of (eta, eta_dot); ``noise`` (the model the values were drawn with, or None for the
-    true state) fills the covariances."""
-    position, quaternion, v_body, omega_body = pose_twist_from_eta(eta, eta_dot)
-    msg = Odometry()
-    msg.header.stamp = time_from_ns(stamp_ns)
-    msg.header.frame_id = frame_id
-    msg.child_frame_id = child_frame_id
-    pose = msg.pose.pose
-    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in position)
-    w, x, y, z = (float(v) for v in quaternion)
-    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = x, y, z, w
-    twist = msg.twist.twist
-    twist.linear.x, twist.linear.y, twist.linear.z = (float(v) for v in v_body)
-    twist.angular.x, twist.angular.y, twist.angular.z = (float(v) for v in omega_body)
+def odometry_msg(stamp_ns: int, eta, eta_dot, noise: MeasurementNoise | None = None) -> Odometry:
+    """nav_msgs/Odometry of (eta, eta_dot) (agno_estimator's conversion: pose in world, twist in base_link);
+    ``noise`` (the model the values were drawn with, or None for the true state) fills the covariances."""
+    msg = odometry_from_state(stamp_from_ns(stamp_ns), eta, eta_dot)
     msg.pose.covariance = pose_covariance(noise)
     msg.twist.covariance = twist_covariance(noise, np.asarray(eta, dtype=float)[3:])
     return msg
-
-
-def pose_twist_from_odometry(msg: Odometry) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(position, quaternion [w, x, y, z], v_body, omega_body) as arrays."""
-    p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
-    return (np.array([p.x, p.y, p.z]), np.array([q.w, q.x, q.y, q.z]), np.array([lin.x, lin.y, lin.z]),
-            np.array([ang.x, ang.y, ang.z]))
-
-
-def eta_from_odometry(msg: Odometry) -> tuple[np.ndarray, np.ndarray]:
-    """(eta, eta_dot) of an Odometry message (inverse of :func:`odometry_msg`, via the core)."""
-    return eta_from_pose_twist(*pose_twist_from_odometry(msg))
 
 
 # --------------------------------------------------------------------------- wrenches
 
 def wrench_stamped_msg(stamp_ns: int, frame_id: str, force, torque) -> WrenchStamped:
     msg = WrenchStamped()
-    msg.header.stamp = time_from_ns(stamp_ns)
+    msg.header.stamp = stamp_from_ns(stamp_ns)
     msg.header.frame_id = frame_id
     msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(v) for v in force)
     msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(v) for v in torque)
@@ -162,5 +116,5 @@ def diagnostic_array(stamp_ns: int, name: str, hardware_id: str, level: bytes, m
     status = DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
                               values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
     msg = DiagnosticArray(status=[status])
-    msg.header.stamp = time_from_ns(stamp_ns)
+    msg.header.stamp = stamp_from_ns(stamp_ns)
     return msg

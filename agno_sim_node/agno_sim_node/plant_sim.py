@@ -51,6 +51,7 @@ from __future__ import annotations
 import sys
 
 import numpy as np
+from agno_estimator.conversions import stamp_to_ns
 from agno_estimator.parameters import ParameterSpec, ParameterTable
 from agno_estimator.runtime import run
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -67,7 +68,6 @@ from .conversions import (
     clock_msg,
     command_from_msg,
     diagnostic_array,
-    ns_from_time,
     odometry_msg,
     truth_msg,
 )
@@ -236,7 +236,7 @@ class PlantSimNode(Node):
     def _on_command(self, j: int, msg: WrenchStamped) -> None:
         if self.finished:
             return
-        stamp = ns_from_time(msg.header.stamp)
+        stamp = stamp_to_ns(msg.header.stamp)
         current = self.runner.sample.stamp_ns
         command = command_from_msg(msg)
         finite = bool(np.all(np.isfinite(command)))
