@@ -4,13 +4,18 @@ import math
 
 import numpy as np
 import pytest
-from agno_estimator.conversions import odometry_to_state, stamp_from_ns, stamp_to_ns, stamp_to_seconds
+from agno_estimator.conversions import (
+    control_to_input,
+    input_to_control,
+    odometry_to_state,
+    stamp_from_ns,
+    stamp_to_ns,
+    stamp_to_seconds,
+)
 from agno_msgs_free_pkg.model import euler_rate_matrix, pose_twist_from_eta, quaternion_from_euler, rotation_matrix
 from agno_msgs_free_pkg.scenarios import MeasurementNoise
 from agno_sim_node.conversions import (
     clock_msg,
-    command_from_msg,
-    command_msg,
     diagnostic_array,
     odometry_msg,
     pose_covariance,
@@ -96,18 +101,18 @@ def test_truth_wrench_in_world():
 
 def test_command_round_trip_and_layout():
     u = [18.5, 0.1, -0.2, 0.03]
-    msg = command_msg(30_000_000, "uav2/base_link", u)
+    msg = input_to_control(stamp_from_ns(30_000_000), u, "uav2/base_link")
     assert msg.header.frame_id == "uav2/base_link" and stamp_to_ns(msg.header.stamp) == 30_000_000
     f, m = msg.wrench.force, msg.wrench.torque
     assert [f.x, f.y, f.z, m.x, m.y, m.z] == [0.0, 0.0, 18.5, 0.1, -0.2, 0.03]
-    assert command_from_msg(msg).tolist() == u
+    assert control_to_input(msg).tolist() == u
     # Lateral force is not actuated: ignored.
     lateral = wrench_stamped_msg(0, "uav1/base_link", [5.0, -5.0, 10.0], [0.0, 0.0, 0.0])
-    assert command_from_msg(lateral).tolist() == [10.0, 0.0, 0.0, 0.0]
+    assert control_to_input(lateral).tolist() == [10.0, 0.0, 0.0, 0.0]
     with pytest.raises(ValueError, match=r"\(4,\)"):
-        command_msg(0, "uav1/base_link", [1.0, 2.0, 3.0])
-    nan = command_msg(0, "uav1/base_link", [math.nan, 0.0, 0.0, 0.0])
-    assert math.isnan(command_from_msg(nan)[0])
+        input_to_control(stamp_from_ns(0), [1.0, 2.0, 3.0], "uav1/base_link")
+    nan = input_to_control(stamp_from_ns(0), [math.nan, 0.0, 0.0, 0.0], "uav1/base_link")
+    assert math.isnan(control_to_input(nan)[0])
 
 
 def test_diagnostic_array():

@@ -12,7 +12,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from agno_estimator.conversions import odometry_to_state, stamp_to_ns, stamp_to_seconds
+from agno_estimator.conversions import (
+    input_to_control,
+    odometry_to_state,
+    stamp_from_ns,
+    stamp_to_ns,
+    stamp_to_seconds,
+)
 from agno_msgs_free_pkg.admittance import AdmittanceConfig, AdmittanceFilter
 from agno_msgs_free_pkg.allocation import ControlAllocator
 from agno_msgs_free_pkg.control import FlightController
@@ -23,7 +29,6 @@ from agno_msgs_free_pkg.plant import PlantState, RigidBodyPlant
 from agno_msgs_free_pkg.scenarios import MeasurementNoise, get_scenario
 from agno_msgs_free_pkg.simulation import run_closed_loop
 from agno_sim_node.conversions import (
-    command_msg,
     odometry_msg,
     wrench_from_msg,
 )
@@ -82,7 +87,8 @@ class Peer:
 
     def send(self, stamp_ns: int, u_q, uavs=(1, 2)) -> None:
         for j in uavs:
-            self.pubs[j].publish(command_msg(stamp_ns, f"uav{j}/base_link", np.asarray(u_q)[4 * (j - 1):4 * j]))
+            command = np.asarray(u_q)[4 * (j - 1):4 * j]
+            self.pubs[j].publish(input_to_control(stamp_from_ns(stamp_ns), command, f"uav{j}/base_link"))
 
     def stamps(self) -> list[int]:
         return [stamp_to_ns(m.header.stamp) for m in self.odom]

@@ -18,7 +18,14 @@ import math
 from collections.abc import Iterable, Mapping
 
 import numpy as np
-from agno_estimator.conversions import odometry_to_state, stamp_from_ns, stamp_to_ns, stamp_to_seconds  # noqa: F401
+from agno_estimator.conversions import (  # noqa: F401
+    control_to_input,
+    input_to_control,
+    odometry_to_state,
+    stamp_from_ns,
+    stamp_to_ns,
+    stamp_to_seconds,
+)
 from agno_msgs_free_pkg.control import Reference
 from agno_msgs_free_pkg.model import euler_from_quaternion, quaternion_from_euler
 from builtin_interfaces.msg import Time
@@ -145,25 +152,19 @@ def wrench_stamped(frame_id: str, stamp: Time, force, torque) -> WrenchStamped:
 
 def command_messages(u_q, stamp: Time) -> tuple[WrenchStamped, WrenchStamped]:
     """u_q = [T_q1, tau_1 (3), T_q2, tau_2 (3)] -> uav1/uav2 commands in uavj/base_link (axes of base_link):
-    force = (0, 0, T_qj) N, torque = tau_j N m."""
-    u = np.asarray(u_q, dtype=float).reshape(8).tolist()
-    return tuple(wrench_stamped(UAV_FRAMES[j], stamp, (0.0, 0.0, u[4 * j]), u[4 * j + 1:4 * j + 4])
-                 for j in range(2))
+    force = (0, 0, T_qj) N, torque = tau_j N m (the control-input layout of agno_estimator.conversions)."""
+    u = np.asarray(u_q, dtype=float).reshape(2, 4)
+    return tuple(input_to_control(copy_stamp(stamp), u[j], UAV_FRAMES[j]) for j in range(2))
 
 
 def u_q_from_command_messages(uav1: WrenchStamped, uav2: WrenchStamped) -> np.ndarray:
     """Inverse of :func:`command_messages` (force x/y ignored)."""
-    out = []
-    for msg in (uav1, uav2):
-        w = msg.wrench
-        out += [w.force.z, w.torque.x, w.torque.y, w.torque.z]
-    return np.array(out, dtype=float)
+    return np.concatenate([control_to_input(uav1), control_to_input(uav2)])
 
 
 def control_message(total, stamp: Time) -> WrenchStamped:
     """[T, tau_x, tau_y, tau_z] (N, N m, body) -> WrenchStamped in base_link: force (0, 0, T), torque tau."""
-    t = np.asarray(total, dtype=float).reshape(4).tolist()
-    return wrench_stamped(BODY_FRAME, stamp, (0.0, 0.0, t[0]), t[1:])
+    return input_to_control(copy_stamp(stamp), np.asarray(total, dtype=float).reshape(4), BODY_FRAME)
 
 
 def diagnostic_status(name: str, level: bytes | int, message: str, values: Mapping[str, object] | Iterable,

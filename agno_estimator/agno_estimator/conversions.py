@@ -107,7 +107,10 @@ def control_to_input(msg: WrenchStamped) -> np.ndarray:
 
 def input_to_control(stamp: Time, u, frame_id: str = BODY_FRAME) -> WrenchStamped:
     """Inverse of :func:`control_to_input` (force.x = force.y = 0)."""
-    thrust, tau_x, tau_y, tau_z = (float(x) for x in u)
+    values = np.asarray(u, dtype=float)
+    if values.shape != (4,):
+        raise ValueError(f"input_to_control: expected [T, tau_x, tau_y, tau_z] (4,), got shape {values.shape}")
+    thrust, tau_x, tau_y, tau_z = values.tolist()
     msg = WrenchStamped()
     msg.header.stamp, msg.header.frame_id = stamp, frame_id
     msg.wrench.force.z = thrust

@@ -94,20 +94,6 @@ def wrench_from_msg(msg: WrenchStamped) -> np.ndarray:
     return np.array([f.x, f.y, f.z, m.x, m.y, m.z])
 
 
-def command_msg(stamp_ns: int, frame_id: str, command) -> WrenchStamped:
-    """Per-UAV command [T_qj (N), tau_j (N m)] -> WrenchStamped (force.z = T, torque = tau)."""
-    c = np.asarray(command, dtype=float)
-    if c.shape != (4,):
-        raise ValueError(f"command_msg: expected [T, tau_x, tau_y, tau_z] (4,), got shape {c.shape}")
-    return wrench_stamped_msg(stamp_ns, frame_id, (0.0, 0.0, c[0]), c[1:])
-
-
-def command_from_msg(msg: WrenchStamped) -> np.ndarray:
-    """[T_qj, tau_x, tau_y, tau_z] (4,) of a per-UAV command (force.x/y ignored)."""
-    m = msg.wrench.torque
-    return np.array([msg.wrench.force.z, m.x, m.y, m.z])
-
-
 # --------------------------------------------------------------------------- diagnostics
 
 def diagnostic_array(stamp_ns: int, name: str, hardware_id: str, level: bytes, message: str,

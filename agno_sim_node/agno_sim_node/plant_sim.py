@@ -51,7 +51,7 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-from agno_estimator.conversions import stamp_to_ns
+from agno_estimator.conversions import control_to_input, stamp_to_ns
 from agno_estimator.parameters import ParameterSpec, ParameterTable
 from agno_estimator.runtime import run
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -66,7 +66,6 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from .conversions import (
     clock_msg,
-    command_from_msg,
     diagnostic_array,
     odometry_msg,
     truth_msg,
@@ -238,7 +237,7 @@ class PlantSimNode(Node):
             return
         stamp = stamp_to_ns(msg.header.stamp)
         current = self.runner.sample.stamp_ns
-        command = command_from_msg(msg)
+        command = control_to_input(msg)  # per-UAV [T_qj, tau_j]: the control-input layout
         finite = bool(np.all(np.isfinite(command)))
         frame, expected = msg.header.frame_id, f"uav{j}/base_link"
         if frame and not (frame == expected or frame.endswith("/" + expected)):
