@@ -4,26 +4,19 @@ rotor mixer (eq. 4) and per-rotor saturation (erratum 14: 35 N per UAV, so 35/4 
 from __future__ import annotations
 
 import dataclasses
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from scipy.optimize import minimize
-
-_PKG_ROOT = Path(__file__).resolve().parents[1] / "agno_msgs_free_pkg"
-if str(_PKG_ROOT) not in sys.path:
-    sys.path.insert(0, str(_PKG_ROOT))
-
-from agno_msgs_free_pkg.allocation import (  # noqa: E402
+from agno_msgs_free_pkg.allocation import (
     ControlAllocator,
     RotorLimits,
     allocation_matrix,
     rotor_mixer,
 )
-from agno_msgs_free_pkg.model import VehicleParams  # noqa: E402
+from agno_msgs_free_pkg.model import VehicleParams
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import minimize
 
 MG = 3.9 * 9.81
 R_ARM = 0.25
@@ -316,3 +309,13 @@ def test_allocate_within_tilt_scale_is_the_largest_feasible():
     total = GAMMA_HAND @ alloc.allocate_within(w)
     assert 0.5 < lo < 1.0
     np.testing.assert_allclose(total, [40.0, 8.0 * lo, 4.0 * lo, 0.0], atol=1e-9)
+
+
+def test_saturates_flags_exactly_the_commands_clipping_changes():
+    limits = RotorLimits(VehicleParams())
+    hover = ControlAllocator().allocate([3.9 * 9.81, 0.0, 0.0, 0.0])
+    assert not limits.saturates(hover)
+    assert limits.saturates(ControlAllocator().allocate([80.0, 0.0, 0.0, 0.0]))  # 40 N per UAV > 35 N
+    assert limits.saturates(ControlAllocator().allocate([3.9 * 9.81, 0.0, 0.0, 3.0]))  # yaw beyond the drag
+    for u_q in (hover, ControlAllocator().allocate([80.0, 0.0, 0.0, 0.0])):
+        assert limits.saturates(u_q) == (not np.allclose(limits.produced(u_q), u_q))

@@ -9,20 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from scipy.spatial.transform import Rotation
-
-_PKG_ROOT = Path(__file__).resolve().parents[1] / "agno_msgs_free_pkg"
-if str(_PKG_ROOT) not in sys.path:
-    sys.path.insert(0, str(_PKG_ROOT))
-
-from agno_msgs_free_pkg.model import (  # noqa: E402
+from agno_msgs_free_pkg.model import (
     VehicleParams,
     body_rates_to_euler_rates,
     body_torque,
@@ -47,8 +37,11 @@ from agno_msgs_free_pkg.model import (  # noqa: E402
     rotation_matrix,
     skew,
 )
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
-from agno_msgs_free_pkg import model  # noqa: E402
+from agno_msgs_free_pkg import model
 
 # ----------------------------------------------------------------------------- independent references
 

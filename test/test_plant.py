@@ -4,21 +4,11 @@ equations of the paper (eqs. 2-4) and the Euler-coordinate model (eq. 18 with ER
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from scipy.spatial.transform import Rotation
-
-_PKG_ROOT = Path(__file__).resolve().parents[1] / "agno_msgs_free_pkg"
-if str(_PKG_ROOT) not in sys.path:
-    sys.path.insert(0, str(_PKG_ROOT))
-
-from agno_msgs_free_pkg.allocation import ControlAllocator  # noqa: E402
-from agno_msgs_free_pkg.model import (  # noqa: E402
+from agno_msgs_free_pkg.allocation import ControlAllocator
+from agno_msgs_free_pkg.model import (
     VehicleParams,
     generalized_coriolis,
     generalized_inertia,
@@ -27,7 +17,10 @@ from agno_msgs_free_pkg.model import (  # noqa: E402
     input_matrix,
     payload_inertia,
 )
-from agno_msgs_free_pkg.plant import PlantState, RigidBodyPlant, no_push  # noqa: E402
+from agno_msgs_free_pkg.plant import PlantState, RigidBodyPlant, no_push
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 M, G = 3.9, 9.81
 INERTIA = np.array([3.227, 0.061, 3.277])

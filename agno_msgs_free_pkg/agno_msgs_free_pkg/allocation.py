@@ -54,6 +54,11 @@ class RotorLimits:
         forces = (self.mixer_inverse @ np.reshape(u_q, (2, 4)).T).T
         return np.clip(forces, 0.0, self.max_rotor_thrust)
 
+    def saturates(self, u_q: np.ndarray, tolerance: float = 1e-9) -> bool:
+        """Whether clipping changes u_q: some rotor force outside [0, max] by more than tolerance (N)."""
+        forces = self.mixer_inverse @ np.reshape(u_q, (2, 4)).T
+        return bool(np.any(forces < -tolerance) or np.any(forces > self.max_rotor_thrust + tolerance))
+
     def produced(self, u_q: np.ndarray) -> np.ndarray:
         """Per-UAV [T_qj, tau_j] actually produced after rotor saturation (8,)."""
         return (self.mixer @ self.rotor_forces(u_q).T).T.reshape(8)

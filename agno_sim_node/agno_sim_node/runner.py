@@ -137,13 +137,6 @@ class PlantRunner:
         truth = np.asarray(self.scenario.wrench(self.plant.time), dtype=float)
         return Sample(self.k, self.stamp_ns(self.k), eta, eta_dot, eta_m, eta_dot_m, noisy, truth)
 
-    def saturates(self, u_q: np.ndarray) -> bool:
-        """Whether rotor saturation changes u_q (some rotor force outside [0, max] before clipping)."""
-        limits = self.plant.limits
-        forces = limits.mixer_inverse @ np.reshape(u_q, (2, 4)).T
-        return bool(np.any(forces < -SATURATION_TOLERANCE)
-                    or np.any(forces > limits.max_rotor_thrust + SATURATION_TOLERANCE))
-
     def step(self, u_q) -> Sample:
         """Apply u_q (8,) over (t_k, t_k+1], advance to sample k+1 and return it."""
         if self.final:
@@ -151,7 +144,7 @@ class PlantRunner:
         u_q = np.asarray(u_q, dtype=float)
         if u_q.shape != (8,) or not np.all(np.isfinite(u_q)):
             raise ValueError(f"PlantRunner.step: u_q must be 8 finite values, got {u_q}")
-        if self.saturates(u_q):
+        if self.plant.limits.saturates(u_q, SATURATION_TOLERANCE):
             self.saturation_events += 1
         self.last_applied = self.plant.step(u_q, self.config.dt, self.scenario.wrench)
         self.k += 1

@@ -14,23 +14,24 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
+from pathlib import Path
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # never leave this machine
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # test/ros_helpers
 
 import numpy as np  # noqa: E402
-import rclpy  # noqa: E402
 from agno_estimator.estimator_node import STATE_QOS, EstimatorNode  # noqa: E402
 from agno_msgs_free_pkg.estimators import make_estimator  # noqa: E402
 from agno_msgs_free_pkg.scenarios import MeasurementNoise, get_scenario  # noqa: E402
 from agno_msgs_free_pkg.simulation import run_closed_loop  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from ros_helpers import ros_context, spin_until  # noqa: E402
 
 from agno_estimator import conversions as cv  # noqa: E402
 
@@ -47,14 +48,6 @@ class Relay(Node):
         out = WrenchStamped()
         out.header.stamp, out.header.frame_id = msg.header.stamp, "world"
         self._pub.publish(out)
-
-
-def spin_until(executor, condition, timeout: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise RuntimeError("bench: timed out waiting for a message")
-        executor.spin_once(timeout_sec=0.01)
 
 
 def summary(us: np.ndarray) -> str:
@@ -75,10 +68,7 @@ def main() -> None:
     odoms = [cv.odometry_from_state(s, e, d) for s, e, d in zip(stamps, log.eta_meas, log.eta_dot_meas)]
     controls = [cv.input_to_control(s, u) for s, u in zip(stamps, log.u[1:])]
 
-    context = Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    try:
+    with ros_context() as (context, executor):
         est = EstimatorNode(context=context, default_estimator=args.estimator,
                             parameter_overrides=[Parameter("control_timeout", value=1.0)])
         relay = Relay(context=context)
@@ -93,29 +83,24 @@ def main() -> None:
                                    lambda _m: arrived.__setitem__("estimator", time.perf_counter()), STATE_QOS)
         driver.create_subscription(WrenchStamped, "relay/wrench",
                                    lambda _m: arrived.__setitem__("relay", time.perf_counter()), STATE_QOS)
-        spin_until(executor, lambda: all(p.get_subscription_count() for p in (*pub.values(), control))
-                   and est._publisher.get_subscription_count() and relay._pub.get_subscription_count())
+        assert spin_until(executor, lambda: all(p.get_subscription_count() for p in (*pub.values(), control))
+                          and est._publisher.get_subscription_count() and relay._pub.get_subscription_count()), \
+            "timed out"
 
         latency = {"estimator": [], "relay": []}
         for k in range(n):
             if k:
                 before = est.stats()["controls_received"]
                 control.publish(controls[k - 1])
-                spin_until(executor, lambda: est.stats()["controls_received"] > before)
+                assert spin_until(executor, lambda: est.stats()["controls_received"] > before), "timed out"
             for target in (("estimator", "relay") if k % 2 else ("relay", "estimator")):
                 arrived.pop(target, None)
                 start = time.perf_counter()
                 pub[target].publish(odoms[k])
-                spin_until(executor, lambda: target in arrived)
+                assert spin_until(executor, lambda: target in arrived), "timed out"
                 if k >= args.warmup:
                     latency[target].append(arrived[target] - start)
         stats = est.stats()
-    finally:
-        for node in list(executor.get_nodes()):
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.shutdown(context=context)
     assert stats["exact_pairs"] == n and stats["stale_pairs"] == 0, stats
 
     # The node's own work per sample, outside ROS: conversions + core update + output message.
