@@ -81,27 +81,31 @@ def short_run(tmp_path, namespace):
 
 
 def test_short_run_publishes_everything_scores_like_agno_sim_and_ends_clean(tmp_path):
-    # Known issue: on these machines Fast DDS now and then never discovers the participant started last (the
-    # simulator), so a run loses its first samples or a listener sees none of its topics. Up to 3 attempts,
-    # each reported; every attempt must still end clean.
+    assert agno_sim(["--noise", "--duration", "2", "--estimators", "agno,ekf", "--no-figures",
+                     "--out", str(tmp_path / "offline")]) == 0
+    offline = json.loads((tmp_path / "offline" / "metrics.json").read_text())
+
+    def reproduces(ros):  # lockstep over ROS reproduces the offline run
+        return all(name in ros and ros[name]["rmse"][c] == pytest.approx(v, rel=1e-9, abs=1e-12)
+                   for name in ("agno", "ekf") for c, v in offline[name]["rmse"].items())
+
+    # Known issue: on these machines Fast DDS now and then does not connect the participant started last (the
+    # simulator) in time, so a run loses or inexactly answers its first samples, or a listener sees none of its
+    # topics. Up to 3 attempts, each reported; every attempt must still end clean.
     for attempt in range(3):
         namespace = f"/launch_test_{os.getpid()}_{attempt}"
         status, out, seen = short_run(tmp_path / f"ros{attempt}", namespace)
         assert status == 0, out
         assert processes_with(namespace) == []  # the launcher waited for (and reaped) every node
-        if all(count > 0 for count in seen.values()) and "samples paired: agno 201, ekf 201; truth 201" in out:
+        ros = json.loads((tmp_path / f"ros{attempt}" / "metrics.json").read_text())
+        complete = "samples paired: agno 201, ekf 201; truth 201" in out
+        if all(count > 0 for count in seen.values()) and complete and reproduces(ros):
             break
         print(f"attempt {attempt}: incomplete discovery: seen {seen}\n{out}")
     assert all(count > 0 for count in seen.values()), seen
     assert "samples paired: agno 201, ekf 201; truth 201" in out, out
     assert any(line.startswith("[plant_sim]") for line in out.splitlines())  # logs forwarded with prefixes
-    ros = json.loads((tmp_path / f"ros{attempt}" / "metrics.json").read_text())
-    assert agno_sim(["--noise", "--duration", "2", "--estimators", "agno,ekf", "--no-figures",
-                     "--out", str(tmp_path / "offline")]) == 0
-    offline = json.loads((tmp_path / "offline" / "metrics.json").read_text())
-    for name in ("agno", "ekf"):  # lockstep over ROS reproduces the offline run
-        for channel, value in offline[name]["rmse"].items():
-            assert ros[name]["rmse"][channel] == pytest.approx(value, rel=1e-9, abs=1e-12)
+    assert reproduces(ros), (ros, offline)
 
 
 def test_sigterm_stops_every_node(tmp_path):

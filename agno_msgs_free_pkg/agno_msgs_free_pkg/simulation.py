@@ -60,6 +60,30 @@ class SimulationLog:
         return out
 
 
+class MeasuredPlant:
+    """The plant, the scenario's push and the measurement-noise stream of one run, in the closed loop's order:
+    ``measure()`` the current sample (one noise draw), then ``step(u_q, dt)``. ``run_closed_loop`` and the
+    ROS simulator node both use it, so their measurements agree sample for sample for the same seed."""
+
+    def __init__(self, scenario: Scenario, params: VehicleParams = VehicleParams(),
+                 noise: MeasurementNoise | None = None, rng: np.random.Generator | None = None,
+                 substeps: int = 2) -> None:
+        if noise is not None and rng is None:
+            raise ValueError("MeasuredPlant: noise needs an rng (numpy.random.Generator)")
+        self.scenario, self.noise, self.rng = scenario, noise, rng
+        self.plant = RigidBodyPlant(params, PlantState.at_rest(), substeps=substeps)
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(eta, eta_dot) true and as measured (equal without noise), for the current state."""
+        eta, eta_dot = self.plant.state.eta(), self.plant.state.eta_dot()
+        measured = (eta, eta_dot) if self.noise is None else self.noise.sample(eta, eta_dot, self.rng)
+        return eta, eta_dot, *measured
+
+    def step(self, u_q: np.ndarray, dt: float) -> np.ndarray:
+        """Apply per-UAV commands for dt (s) under the scenario's push; the total [T, tau] actually produced."""
+        return self.plant.step(u_q, dt, self.scenario.wrench)
+
+
 def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: str = "agno",
                     noise: MeasurementNoise | None = None, rng: np.random.Generator | None = None,
                     params: VehicleParams = VehicleParams(), dt: float = 0.01,
@@ -68,11 +92,10 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
                     progress: Callable[[float], None] | None = None) -> SimulationLog:
     """Run ``scenario`` in closed loop; see the module docstring. rng is required when noise is given."""
     names = list(dict.fromkeys([driver, *estimators]))
-    if noise is not None and rng is None:
-        raise ValueError("run_closed_loop: noise needs an rng (numpy.random.Generator)")
+    loop = MeasuredPlant(scenario, params, noise, rng)
+    plant = loop.plant
     options = estimator_options or {}
     bank = {name: make_estimator(name, params, dt, **options.get(name, {})) for name in names}
-    plant = RigidBodyPlant(params, PlantState.at_rest())
     allocator = ControlAllocator(params)
     controller = FlightController(params)
     filt = AdmittanceFilter(admittance, plant.state.eta())
@@ -85,8 +108,7 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
     u = np.array([params.mass * params.g, 0.0, 0.0, 0.0])
     for k in range(steps):
         t = k * dt
-        eta, eta_dot = plant.state.eta(), plant.state.eta_dot()
-        eta_m, eta_dot_m = (eta, eta_dot) if noise is None else noise.sample(eta, eta_dot, rng)
+        eta, eta_dot, eta_m, eta_dot_m = loop.measure()
         truth = plant.true_wrench(scenario.wrench)
         for name, estimator in bank.items():
             start = time.perf_counter()
@@ -98,10 +120,10 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
                            ("u", u), ("reference", ref.eta), ("truth", truth),
                            ("truth_world", world_channels(truth, eta[3:]))):
             cols[key][k] = value
-        u = plant.step(u_q, dt, scenario.wrench)
+        u = loop.step(u_q, dt)
         if progress is not None:
             progress((k + 1) / steps)
-    if False:
+    if not np.all(np.isfinite(cols["eta"])) or np.max(np.abs(cols["eta"][:, 3:5])) > 1.2:
         raise RuntimeError(f"closed loop diverged on {scenario.name!r} (driver {driver!r})")
     # World-frame estimates use the measured attitude: that is all an estimator (or a ROS node) knows.
     world = {name: np.array([world_channels(e, x) for e, x in zip(est[name], cols["eta_meas"][:, 3:])])

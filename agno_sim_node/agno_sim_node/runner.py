@@ -1,7 +1,8 @@
 """ROS-free stepping logic of the plant simulator node (no rclpy here; PlantSimNode wraps it).
 
 :class:`PlantRunner` advances the core's :class:`~agno_msgs_free_pkg.plant.RigidBodyPlant` in exactly the
-per-step order of :func:`agno_msgs_free_pkg.simulation.run_closed_loop`:
+per-step order of :func:`agno_msgs_free_pkg.simulation.run_closed_loop` (both step a
+:class:`~agno_msgs_free_pkg.simulation.MeasuredPlant`):
 
     sample k:  eta_k, eta_dot_k = true state;  (eta_m, eta_dot_m) = noise.sample(eta_k, eta_dot_k, rng)
                (one draw per step, rng = default_rng(seed));  truth_k = scenario.wrench(plant.time)
@@ -23,8 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from agno_msgs_free_pkg.model import VehicleParams
-from agno_msgs_free_pkg.plant import PlantState, RigidBodyPlant
+from agno_msgs_free_pkg.plant import RigidBodyPlant
 from agno_msgs_free_pkg.scenarios import MeasurementNoise, Scenario, get_scenario
+from agno_msgs_free_pkg.simulation import MeasuredPlant
 
 NS_PER_S = 1_000_000_000
 SATURATION_TOLERANCE = 1e-9
@@ -103,9 +105,10 @@ class PlantRunner:
     def __init__(self, config: SimConfig, params: VehicleParams = VehicleParams()) -> None:
         self.params = params
         self.config = config
-        self.plant = RigidBodyPlant(params, PlantState.at_rest(), substeps=config.substeps)
-        self.scenario = config.scenario_model()
-        self.rng = np.random.default_rng(config.seed)
+        noise = config.noise_model if config.noise else None
+        self.loop = MeasuredPlant(config.scenario_model(), params, noise, np.random.default_rng(config.seed),
+                                  config.substeps)
+        self.plant = self.loop.plant
         self.hover = self.plant.allocator.allocate(np.array([params.mass * params.g, 0.0, 0.0, 0.0]))
         self.k = 0
         self._base_k, self._base_ns = 0, 0
@@ -130,12 +133,8 @@ class PlantRunner:
 
     # ------------------------------------------------------------------ run
     def _measure(self) -> Sample:
-        state = self.plant.state
-        eta, eta_dot = state.eta(), state.eta_dot()
-        noisy = self.config.noise
-        eta_m, eta_dot_m = self.config.noise_model.sample(eta, eta_dot, self.rng) if noisy else (eta, eta_dot)
-        truth = np.asarray(self.scenario.wrench(self.plant.time), dtype=float)
-        return Sample(self.k, self.stamp_ns(self.k), eta, eta_dot, eta_m, eta_dot_m, noisy, truth)
+        truth = np.asarray(self.loop.scenario.wrench(self.plant.time), dtype=float)
+        return Sample(self.k, self.stamp_ns(self.k), *self.loop.measure(), self.config.noise, truth)
 
     def step(self, u_q) -> Sample:
         """Apply u_q (8,) over (t_k, t_k+1], advance to sample k+1 and return it."""
@@ -146,7 +145,7 @@ class PlantRunner:
             raise ValueError(f"PlantRunner.step: u_q must be 8 finite values, got {u_q}")
         if self.plant.limits.saturates(u_q, SATURATION_TOLERANCE):
             self.saturation_events += 1
-        self.last_applied = self.plant.step(u_q, self.config.dt, self.scenario.wrench)
+        self.last_applied = self.loop.step(u_q, self.config.dt)
         self.k += 1
         self.sample = self._measure()
         return self.sample
@@ -161,5 +160,6 @@ class PlantRunner:
             self._base_k, self._base_ns = self.k, self.stamp_ns(self.k)
         self.config = config
         self.plant.substeps = config.substeps
+        self.loop.noise = config.noise_model if config.noise else None
         if config.duration != old.duration:
-            self.scenario = config.scenario_model()
+            self.loop.scenario = config.scenario_model()
