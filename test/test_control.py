@@ -2,15 +2,15 @@
 
 import numpy as np
 import pytest
-from agno_msgs_free_pkg.control import AttitudeGains, FlightController, PositionGains, Reference, sig, wrap_angle
-from agno_msgs_free_pkg.model import VehicleParams, rotation_matrix
+from agno_msgs_free_pkg.control import AttitudeGains, FlightController, PositionGains, Reference, sig
+from agno_msgs_free_pkg.model import VehicleParams, rotation_matrix, wrap_angle
 from agno_msgs_free_pkg.plant import PlantState, RigidBodyPlant
 
 P = VehicleParams()
 
 
 def test_sig_and_wrap():
-    np.testing.assert_allclose(sig(np.array([-4.0, 0.0, 9.0]), 0.5), [-2.0, 0.0, 3.0])
+    np.testing.assert_allclose([sig(x, 0.5) for x in (-4.0, 0.0, 9.0)], [-2.0, 0.0, 3.0])
     np.testing.assert_allclose(wrap_angle(np.array([np.pi + 0.1, -np.pi - 0.1, 0.3])), [-np.pi + 0.1, np.pi - 0.1, 0.3])
 
 

@@ -13,7 +13,6 @@ from agno_msgs_free_pkg.estimators.ekf import (
     acceleration_jacobian,
     euler_rate_matrix_second_partials,
     taylor_step,
-    wrap_angle,
 )
 from agno_msgs_free_pkg.model import (
     VehicleParams,
@@ -27,6 +26,7 @@ from agno_msgs_free_pkg.model import (
     input_matrix,
     rotation_matrix,
     skew,
+    wrap_angle,
 )
 from agno_msgs_free_pkg.plant import RigidBodyPlant
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import VehicleParams, body_torque
+from .model import VehicleParams, body_torque, wrap_angle
 
 
 @dataclass(frozen=True)
@@ -58,14 +58,9 @@ def _positive(name: str, values, length: int) -> np.ndarray:
     return arr
 
 
-def sig(x: np.ndarray, a: float) -> np.ndarray:
-    """|x|^a sign(x), elementwise."""
-    return np.sign(x) * np.abs(x) ** a
-
-
-def wrap_angle(a):
-    """Wrap to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a), 2 * np.pi)
+def sig(x: float, a: float) -> float:
+    """|x|^a sign(x)."""
+    return math.copysign(abs(x) ** a, x)
 
 
 @dataclass(frozen=True)
@@ -204,17 +199,13 @@ class FlightController:
         for i in range(3):
             e = xi[i] - xi_d[i]
             if i == 2:
-                e = (e + math.pi) % (2 * math.pi) - math.pi
+                e = wrap_angle(e)
             e_dot = xi_dot[i] - xi_d_dot[i]
             alpha, beta = self._alpha[i], self._beta[i]
-            s = e + alpha * _sig(e, g.g1) + beta * _sig(e_dot, g.g2)
-            equivalent = _sig(e_dot, 2 - g.g2) * (1 + alpha * g.g1 * abs(e) ** (g.g1 - 1)) / (beta * g.g2)
-            cmd = xi_d_ddot[i] - equivalent - self._k1[i] * s - self._k2[i] * _sig(s, g.rho)
+            s = e + alpha * sig(e, g.g1) + beta * sig(e_dot, g.g2)
+            equivalent = sig(e_dot, 2 - g.g2) * (1 + alpha * g.g1 * abs(e) ** (g.g1 - 1)) / (beta * g.g2)
+            cmd = xi_d_ddot[i] - equivalent - self._k1[i] * s - self._k2[i] * sig(s, g.rho)
             # Stay inside what the rotors can deliver: a saturated NFTSMC loses its reaching property and
             # drags the position loop with it.
             xi_ddot_cmd.append(min(max(cmd, -self._acc_max[i]), self._acc_max[i]))
         return body_torque(xi, xi_dot, xi_ddot_cmd, self.params.inertia)
-
-
-def _sig(x: float, a: float) -> float:
-    return math.copysign(abs(x) ** a, x)

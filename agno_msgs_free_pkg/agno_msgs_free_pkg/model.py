@@ -171,6 +171,12 @@ def coriolis_matrix(xi: np.ndarray, xi_dot: np.ndarray, inertia_diag) -> np.ndar
     return theta.T @ (inertia @ euler_rate_matrix_derivative(xi, xi_dot) + skew(omega) @ inertia @ theta)
 
 
+def wrap_angle(a):
+    """Angle(s) in rad wrapped to (-pi, pi]; a float or a numpy array (plain operators, no numpy call for a
+    float: it runs per sample in the EKF and the attitude controller)."""
+    return math.pi - (math.pi - a) % (2 * math.pi)
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """[v]x such that skew(v) @ w = v x w."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])

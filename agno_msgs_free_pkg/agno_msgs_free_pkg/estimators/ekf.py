@@ -58,7 +58,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dposv
 
-from ..model import VehicleParams
+from ..model import VehicleParams, wrap_angle
 from .base import check_sample
 
 Variances = float | tuple[float, ...]
@@ -93,16 +93,6 @@ class EkfConfig:
     def __post_init__(self) -> None:
         for name in ("q_eta", "q_eta_dot", "q_wrench", "r_eta", "r_eta_dot", "p0_wrench"):
             object.__setattr__(self, name, _six_variances(name, getattr(self, name)))
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Angle(s) wrapped to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - a, 2 * np.pi)
-
-
-def _wrap(a: float) -> float:
-    """:func:`wrap_angle` of one float (same arithmetic, no numpy call)."""
-    return math.pi - (math.pi - a) % (2 * math.pi)
 
 
 def euler_rate_matrix_second_partials(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -304,7 +294,7 @@ class ExtendedKalmanFilter:
         rhs = np.empty((12, 19), order="F")  # LAPACK's layout, so dposv does not copy it
         rhs[:, :18] = p_rows
         innovation = [zi - xi for zi, xi in zip(z, x)]
-        innovation[3:6] = [_wrap(a) for a in innovation[3:6]]
+        innovation[3:6] = [wrap_angle(a) for a in innovation[3:6]]
         rhs[:, 18] = innovation
         s = p_rows[:, :12] + self._r_matrix
         # One Cholesky solve gives K^T = S^-1 P[:12, :] (S, P symmetric) and S^-1 y.
@@ -316,7 +306,7 @@ class ExtendedKalmanFilter:
         # (S^-1 y)^T rhs = [K y, y^T S^-1 y].
         *dx, self._nis = (sol[:, 18] @ rhs).tolist()
         x = [xi + d for xi, d in zip(x, dx)]
-        x[3:6] = [_wrap(a) for a in x[3:6]]
+        x[3:6] = [wrap_angle(a) for a in x[3:6]]
         # Joseph form, expanded: (1 - K H) P (1 - K H)^T + K R K^T = P - K H P + (K S - P H^T) K^T for any K.
         p_plus = p - gain @ p_rows
         residual = gain @ s
