@@ -33,6 +33,8 @@ setup(
         "console_scripts": [
             "plant_sim = agno_sim_node.plant_sim:main",
             "agno-launch = agno_sim_node.launcher:main",
+            "chaos_relay = agno_sim_node.chaos_relay:main",
+            "agno-bag = agno_sim_node.bag:main",
         ],
     },
 )

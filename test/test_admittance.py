@@ -40,7 +40,7 @@ def test_velocity_and_acceleration_limits():
     filt = AdmittanceFilter(cfg)
     prev = filt.reference().eta_dot
     for k in range(1, 1000):
-        ref = filt.update(k * DT, [100.0, -100.0, 100.0, 100.0])
+        ref = filt.update(k * DT, [45.0, -45.0, 45.0, 15.0])  # within wrench_bound, far beyond the limits
         v = ref.eta_dot[[0, 1, 2, 5]]
         assert np.all(np.abs(v) <= np.array(cfg.velocity_limit) + 1e-12)
         assert np.all(np.abs(v - prev[[0, 1, 2, 5]]) / DT <= np.array(cfg.acceleration_limit) + 1e-9)

@@ -232,7 +232,9 @@ def test_duplicates_ignored_and_time_going_backwards_resets():
     np.testing.assert_array_equal(as_array(out[6:7]), np.zeros((1, 6)))
 
 
-def test_missing_control_times_out_to_the_latest_and_counts_stale():
+def test_missing_control_times_out_and_withholds_the_estimate():
+    """No control for a sample (beyond the first after a start, which uses hover): after control_timeout the pair
+    is released stale and NOT estimated (no stale u); the estimator keeps its state, the next exact pair goes on."""
     pairs = messages(closed_loop(), count=4)
     with ros_context() as (context, executor):
         node = EstimatorNode(context=context, parameter_overrides=[Parameter("control_timeout", value=0.05)])
@@ -240,17 +242,17 @@ def test_missing_control_times_out_to_the_latest_and_counts_stale():
         rig.send(pairs[0][0])
         rig.send(pairs[1][0])  # wants the control stamped t_0, which never comes
         assert node.stats()["pending"] == 1
-        out = rig.wait_outputs("agno", 2)  # released by the timeout, with the hover input
-        assert node.stats()["stale_pairs"] == 1 and math.isnan(node.stats()["input_age"])
+        assert spin_until(executor, lambda: node.stats()["pending"] == 0, 5.0)  # released by the timeout ...
+        assert node.stats()["stale_pairs"] == 1 and node.stats()["withheld_no_control"] == 1  # ... not estimated
         rig.send(pairs[1][1])
         rig.send(pairs[2][0])  # exact again
-        out = rig.wait_outputs("agno", 3)
+        out = rig.wait_outputs("agno", 2)
         stats = node.stats()
     assert stats["exact_pairs"] == 2 and stats["stale_pairs"] == 1 and stats["input_age"] == pytest.approx(0.01)
-    odoms = [p[0] for p in pairs[:3]]
+    assert [m.header.stamp for m in out] == [pairs[0][0].header.stamp, pairs[2][0].header.stamp]
     est = make_estimator("agno")
     expected = []
-    for odom, u in zip(odoms, (HOVER, HOVER, cv.control_to_input(pairs[1][1]))):
+    for odom, u in ((pairs[0][0], HOVER), (pairs[2][0], cv.control_to_input(pairs[1][1]))):
         t, eta, eta_dot = cv.odometry_to_state(odom)
         w = est.update(t, eta, eta_dot, u)
         expected.append(np.concatenate([w[:3], rotation_matrix(eta[3:]) @ w[3:]]))

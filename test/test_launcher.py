@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from agno_msgs_free_pkg.cli import main as agno_sim
+from agno_sim_node.bag import main as agno_bag
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
@@ -65,9 +66,26 @@ def listen(context, executor, namespace):
     return seen
 
 
+def recorded_steps(bag: Path) -> dict[str, int]:
+    """Distinct stamps of odom and control in a recorded run (lockstep re-sends repeat a stamp)."""
+    from rclpy.serialization import deserialize_message
+    from rosbags.rosbag2 import Reader
+
+    stamps = {"/odom": set(), "/control": set()}
+    with Reader(bag) as reader:
+        for conn, _, data in reader.messages():
+            suffix = "/" + conn.topic.rsplit("/", 1)[-1]
+            if suffix in stamps:
+                msg = deserialize_message(data, Odometry if suffix == "/odom" else WrenchStamped)
+                stamps[suffix].add((msg.header.stamp.sec, msg.header.stamp.nanosec))
+    return {topic: len(s) for topic, s in stamps.items()}
+
+
 def short_run(tmp_path, namespace):
-    """One 2-s lockstep run with agno and ekf: (exit status, output, messages seen per topic)."""
-    proc, head = launch(namespace, "--duration", "2", "--estimators", "agno,ekf", "--out", str(tmp_path))
+    """One 2-s lockstep run with agno and ekf, recorded to tmp_path/bag: (exit status, output, messages seen per
+    topic)."""
+    proc, head = launch(namespace, "--duration", "2", "--estimators", "agno,ekf", "--out", str(tmp_path),
+                        "--record", str(tmp_path / "bag"))
     try:
         with ros_context() as (context, executor):
             seen = listen(context, executor, namespace)
@@ -91,7 +109,8 @@ def test_short_run_publishes_everything_scores_like_agno_sim_and_ends_clean(tmp_
 
     # Known issue: on these machines Fast DDS now and then does not connect the participant started last (the
     # simulator) in time, so a run loses or inexactly answers its first samples, or a listener sees none of its
-    # topics. Up to 3 attempts, each reported; every attempt must still end clean.
+    # topics (or the recorder misses a publisher's first samples). Up to 3 attempts, each reported; every attempt
+    # must still end clean.
     for attempt in range(3):
         namespace = f"/launch_test_{os.getpid()}_{attempt}"
         status, out, seen = short_run(tmp_path / f"ros{attempt}", namespace)
@@ -99,13 +118,21 @@ def test_short_run_publishes_everything_scores_like_agno_sim_and_ends_clean(tmp_
         assert processes_with(namespace) == []  # the launcher waited for (and reaped) every node
         ros = json.loads((tmp_path / f"ros{attempt}" / "metrics.json").read_text())
         complete = "samples paired: agno 201, ekf 201; truth 201" in out
-        if all(count > 0 for count in seen.values()) and complete and reproduces(ros):
+        bag = tmp_path / f"ros{attempt}" / "bag"
+        if all(count > 0 for count in seen.values()) and complete and reproduces(ros) and recorded_steps(bag) == {
+                "/odom": 201, "/control": 201}:
             break
         print(f"attempt {attempt}: incomplete discovery: seen {seen}\n{out}")
     assert all(count > 0 for count in seen.values()), seen
     assert "samples paired: agno 201, ekf 201; truth 201" in out, out
     assert any(line.startswith("[plant_sim]") for line in out.splitlines())  # logs forwarded with prefixes
     assert reproduces(ros), (ros, offline)
+    # --record: the recorder lost nothing, and the bag evaluated offline scores like the run itself.
+    assert "DDS-reported lost: 0; failed writes: 0" in out, out
+    assert recorded_steps(bag) == {"/odom": 201, "/control": 201}
+    assert agno_bag(["eval", str(bag), "--estimators", "agno,ekf", "--no-figures",
+                     "--out", str(tmp_path / "eval")]) == 0
+    assert reproduces(json.loads((tmp_path / "eval" / "metrics.json").read_text()))
 
 
 def test_sigterm_stops_every_node(tmp_path):

@@ -20,28 +20,30 @@ DURATION = 3.0
 ESTIMATORS = ("agno", "agno_tuned", "ekf")
 
 
-def run_system(context, executor):
+def run_system(context, executor, estimators=ESTIMATORS, extra=(), duration=DURATION):
+    """Every node in ``executor`` (plus the ``extra`` nodes, added before the simulator starts) on
+    paper70[:duration]; returns ({"truth" or estimator: {stamp s: [fx, fy, fz, mz]}}, wall s)."""
     sim_time = [Parameter("use_sim_time", value=True)]
     lockstep = [Parameter("control_timeout", value=5.0)]
     nodes = [EstimatorNode(context=context, parameter_overrides=[Parameter("estimator", value=name), *sim_time,
-                                                                 *lockstep]) for name in ESTIMATORS]
+                                                                 *lockstep]) for name in estimators]
     nodes.append(AdmittanceNode(context=context, parameter_overrides=[
         *sim_time, Parameter("start_pose", value=[0.0, 0.0, 0.0, 0.0])],
         cli_args=["--ros-args", "-r", "wrench_estimate:=wrench/agno"]))
     nodes.append(ControllerNode(context=context, parameter_overrides=[
         *sim_time, Parameter("reference_timeout", value=5.0)]))
     probe = Node("probe", context=context)
-    got = {name: {} for name in ("truth", *ESTIMATORS)}
+    got = {name: {} for name in ("truth", *estimators)}
     for name in got:
         def store(msg, name=name):
             stamp = round(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, 9)
             got[name][stamp] = [msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z, msg.wrench.torque.z]
         probe.create_subscription(WrenchStamped, f"wrench/{name}", store, 100)
-    sim = PlantSimNode(context=context, parameter_overrides=[Parameter("duration", value=DURATION)])
-    for node in [*nodes, sim, probe]:
+    sim = PlantSimNode(context=context, parameter_overrides=[Parameter("duration", value=duration)])
+    for node in [*nodes, *extra, sim, probe]:
         executor.add_node(node)
     start = time.monotonic()
-    samples = round(DURATION / 0.01) + 1
+    samples = round(duration / 0.01) + 1
     ok = spin_until(executor, lambda: sim.finished and all(len(v) == samples for v in got.values()), timeout=120)
     assert ok, {name: len(v) for name, v in got.items()}
     return got, time.monotonic() - start

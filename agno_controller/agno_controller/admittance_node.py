@@ -15,13 +15,15 @@ Topics (relative; all state topics reliable, keep-last 10, volatile: see ``node_
 * pub ``/diagnostics`` diagnostic_msgs/DiagnosticArray at ~1 Hz (wall clock).
 
 Per estimate stamped t: ``AdmittanceFilter.update(t, [f_x, f_y, f_z, m_z], desired)`` and publish; this is
-exactly the offline loop's ``filt.update(t, world_channels(est, eta_m[3:]))``. A non-finite estimate is a
-hold update. An estimate stamped like the last update (re-sent in lockstep) makes the node re-send that
-reference; one whose stamp is older than the last update (late) is dropped
-and counted. Stale estimate: a timer at ``rate`` Hz on the node clock (sim time with use_sim_time)
-checks the age of the last estimate (node-clock time since it arrived); beyond ``estimate_timeout`` it
-runs hold updates (brake to rest at the acceleration limit) at t = now and publishes them stamped now.
-Nothing is published before the first estimate.
+exactly the offline loop's ``filt.update(t, world_channels(est, eta_m[3:]))``. A non-finite estimate, or one
+beyond ``wrench_bound`` (implausible), is a hold update (counted, logged). An estimate stamped like the last
+update (re-sent in lockstep) makes the node re-send that reference; one whose stamp is older than the last
+update (late) is dropped and counted. Stale estimate: a timer at ``rate`` Hz on the node clock (sim time
+with use_sim_time) checks the age of the last estimate (node-clock time since it arrived); beyond
+``estimate_timeout`` it runs hold updates (brake to rest at the acceleration limit) at t = now and
+publishes them stamped now. Nothing is published before the first estimate. Whatever arrives, every
+published reference is finite and within the filter's velocity, acceleration and workspace limits
+(core AdmittanceFilter).
 
 Parameters: ``SPECS`` (one table); live changes rebuild the filter keeping the reference state.
 """
@@ -72,6 +74,9 @@ SPECS = (
                   "(also the braking rate in hold)"),
     ParameterSpec("workspace", [float(v) for v in _D.workspace],
                   "half-widths (x, y, z) of the box around the start pose the reference stays in (m; .inf = none)"),
+    ParameterSpec("wrench_bound", list(_D.wrench_bound),
+                  f"largest plausible |estimate| {_AXES}: N, N, N, N m; > 0 (.inf = none). An estimate beyond it "
+                  "is implausible: the reference holds (brakes to rest)"),
     ParameterSpec("estimate_timeout", 0.1, "estimate age (s, node clock) after which the reference holds",
                   range=(1e-3, 60.0)),
     ParameterSpec("rate", 100.0, "stale-check timer rate (Hz, node clock); also the hold-update rate",
@@ -93,7 +98,8 @@ class AdmittanceSettings:
 def build_settings(values: dict) -> AdmittanceSettings:
     """Parameter values -> settings; raises ValueError with the core's reason."""
     config = AdmittanceConfig(**{name: tuple(float(v) for v in values[name]) for name in
-                                 ("mass", "damping", "stiffness", "velocity_limit", "acceleration_limit", "workspace")})
+                                 ("mass", "damping", "stiffness", "velocity_limit", "acceleration_limit", "workspace",
+                                  "wrench_bound")})
     start = [float(v) for v in values["start_pose"]]
     if len(start) != 4 or not (all(math.isnan(v) for v in start) or all(math.isfinite(v) for v in start)):
         raise ValueError(f"start_pose must be 4 finite values [x, y, z, yaw] or all NaN, got {start}")
@@ -122,7 +128,7 @@ class AdmittanceNode(Node):
         self._last_arrival_ns: int | None = None  # node-clock time the last estimate arrived
         self._stale_timer = None
         self.holding = False
-        self.counts = dict.fromkeys(("estimates", "desired", "updates", "hold_updates", "non_finite",
+        self.counts = dict.fromkeys(("estimates", "desired", "updates", "hold_updates", "non_finite", "implausible",
                                      "wrong_frame", "dropped_old", "dropped_early", "stale_checks", "resent"), 0)
         self._last_reference = None
         self._pub = self.create_publisher(MultiDOFJointTrajectory, "reference", STATE_QOS)
@@ -207,12 +213,17 @@ class AdmittanceNode(Node):
                                       " s); dropped", throttle_duration_sec=1.0)
             return
         wrench = wrench_channels_from_msg(msg)
-        finite = bool(np.all(np.isfinite(wrench)))
-        if not finite:
+        usable = self.filter.usable(wrench)
+        if not np.all(np.isfinite(wrench)):
             self.counts["non_finite"] += 1
             self.get_logger().warning("non-finite wrench estimate: holding", throttle_duration_sec=1.0)
-        self.holding = not finite
-        self._update(t, wrench, hold=not finite, stamp=msg.header.stamp)
+        elif not usable:
+            self.counts["implausible"] += 1
+            self.get_logger().warning(f"implausible wrench estimate [{', '.join(f'{v:.4g}' for v in wrench)}] "
+                                      f"(bound {list(self.filter.config.wrench_bound)}): holding",
+                                      throttle_duration_sec=1.0)
+        self.holding = not usable
+        self._update(t, wrench, hold=not usable, stamp=msg.header.stamp)
 
     def _update(self, t: float, wrench, hold: bool, stamp) -> None:
         ref = self.filter.update(t, wrench, self._desired, hold=hold)
@@ -254,7 +265,7 @@ class AdmittanceNode(Node):
         if self._last_arrival_ns is None:
             level, message = DiagnosticStatus.WARN, "waiting for the first wrench estimate"
         elif self.holding:
-            level, message = DiagnosticStatus.WARN, "holding (estimate stale or non-finite)"
+            level, message = DiagnosticStatus.WARN, "holding (estimate stale, non-finite or implausible)"
         else:
             level, message = DiagnosticStatus.OK, "following the wrench estimate"
         values = {"estimate_age_s": self.estimate_age(), "holding": self.holding,

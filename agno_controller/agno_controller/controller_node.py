@@ -72,7 +72,7 @@ SPECS = (
     ParameterSpec("max_tilt", _P.max_tilt, "tilt limit of the commanded force (rad); in (0, pi/2)"),
     ParameterSpec("alpha", list(_A.alpha), f"NFTSMC alpha {_RPY}; > 0"),
     ParameterSpec("beta", list(_A.beta), f"NFTSMC beta {_RPY}; > 0"),
-    ParameterSpec("g1", _A.g1, "NFTSMC exponent g1; > g2"),
+    ParameterSpec("g1", _A.g1, "NFTSMC exponent g1; > g2, <= 10"),
     ParameterSpec("g2", _A.g2, "NFTSMC exponent g2; in (1, 2)"),
     ParameterSpec("k1", list(_A.k1), f"NFTSMC reaching gain k1 {_RPY}; > 0"),
     ParameterSpec("k2", list(_A.k2), f"NFTSMC reaching gain k2 {_RPY}; > 0"),

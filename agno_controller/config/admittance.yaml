@@ -7,6 +7,7 @@
     stiffness: [0.0, 0.0, 0.0, 0.0]           # K_a: N/m, N m/rad
     velocity_limit: [2.0, 2.0, 1.5, 0.6]      # m/s, rad/s, relative to eta_d
     acceleration_limit: [3.0, 3.0, 3.0, 0.3]  # m/s^2, rad/s^2; also the braking rate in hold
+    wrench_bound: [50.0, 50.0, 50.0, 20.0]    # N, N m: a larger |estimate| is implausible -> hold
     estimate_timeout: 0.1                     # s (node clock) without an estimate -> hold
     rate: 100.0                               # Hz, stale-check / hold-update timer (node clock)
     # Not set here, defaults (written as .inf/.nan, which only the rcl --params-file parser reads as doubles):

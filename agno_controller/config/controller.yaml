@@ -12,7 +12,7 @@
     # NFTSMC attitude control, per axis (phi, theta, psi)
     alpha: [1.0, 1.0, 1.0]
     beta: [0.25, 0.15, 1.2]
-    g1: 1.5                      # > g2
+    g1: 1.5                      # > g2, <= 10
     g2: 1.2                      # in (1, 2)
     k1: [36.0, 100.0, 1.5]
     k2: [1.0, 2.0, 0.1]

@@ -12,6 +12,9 @@ Conventions (see agno_msgs_free_pkg.model):
   torque ``R M_body``) or in ``body`` = base_link (force ``R^T f``, torque as is), R = R(xi) body -> world.
 * Stamps: integer nanoseconds are the exact key (pairing, duplicate detection); float seconds
   ``sec + nanosec / 1e9`` are what the core's ``t`` gets.
+* Refusals raise the core's ``screening.RejectedInput`` (a ValueError) whose ``kind`` says why: "bad_stamp",
+  "wrong_frame", "non_finite", "bad_quaternion"; an attitude in the ZXY singular band raises
+  ``model.SingularAttitudeError`` (also a ValueError).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import math
 
 import numpy as np
 from agno_msgs_free_pkg.model import eta_from_pose_twist, pose_twist_from_eta, rotation_matrix
+from agno_msgs_free_pkg.screening import RejectedInput, covariance_problem
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
@@ -39,6 +43,14 @@ _NS = 1_000_000_000
 def stamp_to_ns(stamp: Time) -> int:
     """builtin_interfaces/Time -> integer nanoseconds (exact)."""
     return stamp.sec * _NS + stamp.nanosec
+
+
+def checked_stamp_ns(stamp: Time) -> int:
+    """:func:`stamp_to_ns` of a well-formed stamp; raises RejectedInput "bad_stamp" for a negative time or
+    nanosec >= 1e9 (not normalized: it would alias another second)."""
+    if stamp.sec < 0 or stamp.nanosec >= _NS:
+        raise RejectedInput("bad_stamp", f"malformed stamp sec={stamp.sec} nanosec={stamp.nanosec}")
+    return stamp_to_ns(stamp)
 
 
 def stamp_to_seconds(stamp: Time) -> float:
@@ -61,23 +73,41 @@ def stamp_from_seconds(t: float) -> Time:
 
 # --------------------------------------------------------------------------- odometry
 
-def odometry_to_state(msg: Odometry) -> tuple[float, np.ndarray, np.ndarray]:
-    """(t [s], eta (6,), eta_dot (6,)) of an Odometry message.
+def check_frame(what: str, frame_id: str, expected: str) -> None:
+    """Raise RejectedInput "wrong_frame" unless frame_id == expected ("" expected: any frame is accepted)."""
+    if expected and frame_id != expected:
+        raise RejectedInput("wrong_frame", f"{what} is {frame_id!r}, expected {expected!r}")
 
-    Raises ValueError for non-finite fields or a quaternion whose norm is not 1 (within
-    QUATERNION_NORM_TOLERANCE; a near-unit one is normalized).
+
+def odometry_to_state(msg: Odometry) -> tuple[float, np.ndarray, np.ndarray]:
+    """(t [s], eta (6,), eta_dot (6,)) of an Odometry message (frames and covariance are not looked at).
+
+    Raises RejectedInput "non_finite" for non-finite (or overflowing) fields, "bad_quaternion" for a quaternion
+    whose norm is not 1 within QUATERNION_NORM_TOLERANCE (a near-unit one is normalized; a zero one is refused),
+    and model.SingularAttitudeError for a roll in the ZXY singular band.
     """
     pose, twist = msg.pose.pose, msg.twist.twist
     p, o, v, w = pose.position, pose.orientation, twist.linear, twist.angular
     values = (p.x, p.y, p.z, o.x, o.y, o.z, o.w, v.x, v.y, v.z, w.x, w.y, w.z)
     if not math.isfinite(sum(values)):
-        raise ValueError("odometry: non-finite pose or twist")
+        raise RejectedInput("non_finite", "non-finite pose or twist")
     norm = math.sqrt(o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z)
-    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
-        raise ValueError(f"odometry: orientation is not a unit quaternion (|q| = {norm:.6g})")
+    if not abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE:  # an overflowing norm is inf, never within
+        raise RejectedInput("bad_quaternion", f"orientation is not a unit quaternion (|q| = {norm:.6g})")
     quaternion = (o.w / norm, o.x / norm, o.y / norm, o.z / norm)  # core order [w, x, y, z]
     eta, eta_dot = eta_from_pose_twist((p.x, p.y, p.z), quaternion, (v.x, v.y, v.z), (w.x, w.y, w.z))
+    if not math.isfinite(sum(eta_dot.tolist())):  # finite but huge body rates can overflow Theta^-1 omega
+        raise RejectedInput("non_finite", "twist overflows (non-finite eta_dot)")
     return stamp_to_seconds(msg.header.stamp), eta, eta_dot
+
+
+def odometry_covariance_problem(msg: Odometry) -> str | None:
+    """Why the pose or twist covariance of an Odometry is garbage (see screening.covariance_problem), or None."""
+    for name, covariance in (("pose", msg.pose.covariance), ("twist", msg.twist.covariance)):
+        problem = covariance_problem(covariance)
+        if problem is not None:
+            return f"odometry {name} covariance: {problem}"
+    return None
 
 
 def odometry_from_state(stamp: Time, eta, eta_dot, frame_id: str = WORLD_FRAME,
@@ -99,8 +129,8 @@ def odometry_from_state(stamp: Time, eta, eta_dot, frame_id: str = WORLD_FRAME,
 # --------------------------------------------------------------------------- control input
 
 def control_to_input(msg: WrenchStamped) -> np.ndarray:
-    """u = [T, tau_x, tau_y, tau_z] = [force.z, torque.x, torque.y, torque.z] (base_link). Not validated:
-    the core's update rejects non-finite inputs."""
+    """u = [T, tau_x, tau_y, tau_z] = [force.z, torque.x, torque.y, torque.z] (base_link). Not validated
+    (screening.InputLimits.check does that): the simulator also reads commands with it."""
     f, tau = msg.wrench.force, msg.wrench.torque
     return np.array([f.z, tau.x, tau.y, tau.z], dtype=float)
 

@@ -9,23 +9,52 @@ Topics (relative names, so a namespace applies; QoS below)
                      (force R^T f, torque M_body) per ``wrench_frame``.
     pub ``/diagnostics``  diagnostic_msgs/DiagnosticArray at ~1 Hz (wall): the estimator's diagnostics()
                      (agno: kappa, tau_c = time constant of eq. 34), us_per_step (mean update cost),
-                     input_age, pair/reject counts.
+                     input_age, the measured odometry rate and largest stamp step, and every counter of stats().
 
 Stamp contract (the offline loop of agno_msgs_free_pkg.simulation.run_closed_loop)
     Odometry at t_k is processed with the control stamped t_{k-1} (StampPairing mode "previous"): the input
     applied over (t_{k-1}, t_k]. Messages may arrive in any order (each topic in stamp order, one source
     each); an odometry sample waits up to ``control_timeout`` s (wall) for its control, then is processed
-    with the latest control received (stamped at or before the newest odometry) and counted stale. Before
-    any control has arrived the hover input u = [m g, 0, 0, 0] is used (the offline loop's initial u).
+    with the latest control received (stamped at or before the newest odometry) and counted stale. The first
+    update after a (re)start only initializes the estimator and is given the hover input u = [m g, 0, 0, 0]
+    (the offline loop's initial u, which the initialization does not use).
     Odometry stamped like the newest one accepted (the simulator re-sends in lockstep) is not estimated again;
     its estimate, if already published, is re-sent (it may have been lost while the graph connected). Odometry
     whose stamp goes backwards (a bag loop, a restarted simulator) resets the estimator and the pairing and
     is logged; until the control stream has gone back too, controls stamped after the newest odometry are
     dropped as leftovers of the old run.
 
-Bad input
-    Non-finite or malformed samples (the core raises ValueError) are counted as rejected, logged
-    (throttled) and produce no output; a non-finite estimate is never published (the estimator is reset).
+Bad input (agno_msgs_free_pkg.screening and model.check_attitude decide; each case has a counter in stats()
+and on /diagnostics, which turns WARN when one grew since the last report, and a warning logged at most once
+per second per counter, with its count)
+    Refused messages (counted per kind and in rejected_inputs; no output for them):
+      * malformed stamp (negative, nanosec >= 1e9) or wrong frame (``odom_frame_id``, ``odom_child_frame_id``,
+        ``control_frame_id``; "" = not checked): ``odometry_bad_stamp``, ``odometry_wrong_frame``,
+        ``control_bad_stamp``, ``control_wrong_frame``. Such a message is foreign to the stream: it is dropped
+        before the stamp bookkeeping (it cannot reset the estimator or pose as a duplicate).
+      * odometry with non-finite (or overflowing) pose/twist or a quaternion whose norm is off 1 by more than
+        1e-3 (zero included; nearer ones are normalized): ``odometry_non_finite``, ``odometry_bad_quaternion``.
+        It still takes its place in the pairing, so the next sample pairs with the control it wants.
+      * control non-finite or beyond the actuator limits (screening.InputLimits: T in [0, 2 max_thrust_per_uav]
+        and the torques the rotors can make, widened by ``control_limit_margin`` of each range):
+        ``control_non_finite``, ``control_out_of_range``. The odometry waiting for it is withheld at once.
+      * a non-finite estimate (never published; the estimator is reset): ``estimate_non_finite``; a sample the
+        core estimator refuses (ValueError; the screening above leaves none): ``estimate_refused``.
+    Withheld estimates (the sample is not estimated and nothing is published; the estimator keeps its state):
+      * no control received yet after the first update, or a control older than ``max_control_age`` (stamp
+        time; a stale pair within it is used): ``withheld_no_control``, ``withheld_stale_control``; a refused
+        control: ``withheld_rejected_control``. Publishing resumes with the next sample that has a usable control.
+      * roll in the ZXY singular band |cos phi| < model.SINGULAR_COS_PHI (|phi| > 84.3 deg), where Euler rates
+        do not exist: ``withheld_singular_attitude``.
+      * a sample stamped less than ``min_period_fraction`` dt after the last update (rate far above nominal):
+        ``too_close``; the next update integrates over the whole interval.
+    Re-initialized: a stamp step between two updates above ``max_gap`` (odometry gap, or a long withheld
+    stretch) resets the estimator instead of integrating the huge dt (``gap_reinits``); that sample initializes
+    it (its estimate is the initial zero). Time going backwards resets as described above (``resets``;
+    ``zero_stamps`` counts the resets to a zero stamp: an unset header, or a source restarted at t = 0).
+    Reported only: covariance garbage (non-finite, negative variance, asymmetric): the estimators use no
+    covariance, so the sample is estimated (``covariance_garbage``); and an odometry rate measured from the stamps
+    off the nominal 1/dt by more than a factor 2 (``odometry_rate``, ``max_stamp_step`` on /diagnostics).
 
 QoS
     odom, control and wrench/<estimator>: reliable, keep-last 10, volatile. Reliable because every sample
@@ -48,8 +77,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from agno_msgs_free_pkg.estimators import AgnoConfig, EkfConfig, available_estimators, make_estimator
-from agno_msgs_free_pkg.model import VehicleParams
+from agno_msgs_free_pkg.model import SingularAttitudeError, VehicleParams
 from agno_msgs_free_pkg.pairing import Pair, StampPairing
+from agno_msgs_free_pkg.screening import InputLimits, RejectedInput, SampleTiming, StampRate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
@@ -58,14 +88,33 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .conversions import WRENCH_FRAMES, control_to_input, fill_wrench_msg, odometry_to_state, stamp_to_ns
+from .conversions import (
+    BODY_FRAME,
+    WORLD_FRAME,
+    WRENCH_FRAMES,
+    check_frame,
+    checked_stamp_ns,
+    control_to_input,
+    fill_wrench_msg,
+    odometry_covariance_problem,
+    odometry_to_state,
+)
 from .parameters import ParameterSpec, ParameterTable
 from .runtime import run
 
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
                        durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS_PERIOD = 1.0  # s, wall
-LOG_THROTTLE = 1.0  # s between repeated warnings of one kind
+LOG_THROTTLE = 1.0  # s (wall) between repeated warnings of one kind
+# Refused messages per stream and kind (screening.RejectedInput.kind; "refused" for another ValueError); their sum is
+# rejected_inputs.
+REJECTION_COUNTS = ("odometry_bad_stamp", "odometry_wrong_frame", "odometry_non_finite", "odometry_bad_quaternion",
+                    "control_bad_stamp", "control_wrong_frame", "control_non_finite", "control_out_of_range",
+                    "estimate_non_finite", "estimate_refused")
+# Counters of bad input: growth of any since the last report turns the diagnostics status WARN.
+BAD_INPUT_COUNTS = ("rejected_inputs", "stale_pairs", "withheld_no_control", "withheld_stale_control",
+                    "withheld_rejected_control", "withheld_singular_attitude", "too_close", "gap_reinits", "resets",
+                    "zero_stamps", "stale_controls_dropped", "covariance_garbage")
 
 AGNO_SCALARS = ("k0", "k1", "k2", "damping")
 AGNO_FLAGS = ("kappa_rate_compensation", "semi_implicit")
@@ -107,6 +156,19 @@ def parameter_specs(estimator: str = "agno") -> list[ParameterSpec]:
         ParameterSpec("dt", 0.01, "nominal sample period (s); each update uses the measured stamp difference"),
         ParameterSpec("control_timeout", 0.05, "wall time (s) an odometry sample waits for its control "
                       "(stamped at the previous odometry) before the latest control is used (counted stale)"),
+        ParameterSpec("max_control_age", 0.05, "oldest control (s, odometry stamp - control stamp) an update may "
+                      "use; with an older one, or none, the estimate is withheld (not published); >= dt",
+                      range=(0.0, 3600.0)),
+        ParameterSpec("max_gap", 0.1, "stamp step (s) between two updates beyond which the estimator is "
+                      "re-initialized instead of integrating it; > dt", range=(0.0, 3600.0)),
+        ParameterSpec("min_period_fraction", 0.1, "a sample stamped less than this fraction of dt after the last "
+                      "update is skipped (rate far above nominal); in (0, 1)", range=(0.0, 1.0)),
+        ParameterSpec("control_limit_margin", 0.1, "controls beyond the rotors' range (T in [0, 2 "
+                      "max_thrust_per_uav], torques likewise) widened by this fraction of each range are refused; "
+                      ">= 0", range=(0.0, 10.0)),
+        ParameterSpec("odom_frame_id", WORLD_FRAME, "expected header.frame_id of odom ('' = not checked)"),
+        ParameterSpec("odom_child_frame_id", BODY_FRAME, "expected child_frame_id of odom ('' = not checked)"),
+        ParameterSpec("control_frame_id", BODY_FRAME, "expected header.frame_id of control ('' = not checked)"),
         ParameterSpec("queue_depth", 10, "keep-last depth of the odom/control subscriptions and the estimate "
                       "publisher; raise it for lockstep runs where this estimator may lag the loop (a full "
                       "queue drops the oldest sample)", range=(1, 100000), read_only=True),
@@ -147,6 +209,9 @@ class EstimatorSettings:
     dt: float
     control_timeout: float
     options: tuple[tuple[str, Any], ...]  # passed to make_estimator: only the chosen estimator's options
+    timing: SampleTiming
+    limits: InputLimits
+    frames: tuple[str, str, str]  # expected odom frame_id, odom child_frame_id, control frame_id ("" = any)
 
     def make(self, vehicle: VehicleParams):
         return make_estimator(self.estimator, vehicle, self.dt, **dict(self.options))
@@ -176,9 +241,13 @@ def build_settings(values: dict[str, Any], vehicle: VehicleParams = VehicleParam
         value = _array_option(key, values[key])
         if value is not None:
             options[key] = value[0] if len(value) == 1 and key in EKF_ARRAYS else value
+    frames = (values["odom_frame_id"], values["odom_child_frame_id"], values["control_frame_id"])
     settings = EstimatorSettings(name, values["wrench_frame"], values["dt"], values["control_timeout"],
-                                 tuple(options.items()))
-    settings.make(vehicle)  # the core validates dt and every option
+                                 tuple(options.items()),
+                                 SampleTiming(values["dt"], values["max_gap"], values["min_period_fraction"],
+                                              values["max_control_age"]),
+                                 InputLimits(vehicle, values["control_limit_margin"]), frames)
+    settings.make(vehicle)  # the core validates every option
     return settings
 
 
@@ -220,15 +289,20 @@ class EstimatorNode(Node):
         self._pending_timer = None
         self._timer_running = False  # the pending timer (released samples waiting for their control)
         self._newest: int | None = None  # stamp (ns) of the newest odometry accepted
-        self._counts = dict.fromkeys(("odometry_received", "controls_received", "samples", "exact_pairs",
-                                      "stale_pairs", "rejected_inputs", "duplicates_ignored", "resets",
-                                      "stale_controls_dropped", "rebuilds"), 0)
+        self._last_update_ns: int | None = None  # stamp of the estimator's last update (None: it is fresh)
+        self._counts = dict.fromkeys((
+            "odometry_received", "controls_received", "samples", "resent", "exact_pairs", "stale_pairs",
+            "rejected_inputs", "duplicates_ignored", "resets", "stale_controls_dropped", "rebuilds",
+            *REJECTION_COUNTS, "withheld_no_control", "withheld_stale_control", "withheld_rejected_control",
+            "withheld_singular_attitude", "too_close", "gap_reinits", "zero_stamps", "covariance_garbage"), 0)
         self._await_control_loop = False
         self._last_out_ns: int | None = None  # stamp of the estimate in self._out
         self._update_seconds = 0.0
         self._input_age = math.nan
         self._input_age_max = math.nan
-        self._reported = (0, 0)  # stale, rejected at the last diagnostics report
+        self._rate = StampRate()  # of the accepted odometry stamps, per diagnostics period
+        self._reported = dict(self._counts)  # counts at the last diagnostics report
+        self._logged: dict[str, float] = {}  # counter -> wall time of its last warning
         # The estimator decides the per-estimator defaults of the table, so read it (overrides included)
         # before declaring the table.
         try:
@@ -259,6 +333,7 @@ class EstimatorNode(Node):
         old, self._settings = self._settings, settings
         if not settings.same_estimator(old):
             self._estimator = settings.make(self._vehicle)
+            self._last_update_ns = None
             if old is not None:
                 self._counts["rebuilds"] += 1
                 self.get_logger().info(f"estimator {settings.estimator!r} rebuilt with {dict(settings.options)}, "
@@ -282,43 +357,76 @@ class EstimatorNode(Node):
         return self._publisher.topic_name
 
     def stats(self) -> dict[str, float]:
-        """Counters since start: received messages, processed samples, exact/stale pairs, rejected inputs,
-        ignored duplicates, resets (time went backwards), dropped old-run controls, estimator rebuilds;
-        input_age (s) of the last sample (nan before a control was used), pending samples."""
+        """Counters since start: received messages, published estimates (samples) and re-sends, exact/stale
+        pairs, rejected inputs (in total and per kind), ignored duplicates, resets (time went backwards), dropped
+        old-run controls, estimator rebuilds, withheld samples per reason, too_close, gap_reinits, zero_stamps,
+        covariance_garbage (see the module docstring); input_age (s) of the last update (nan when it used no
+        control), pending samples. Every odometry message ends in exactly one of samples, duplicates_ignored,
+        odometry_* rejections, estimate_non_finite, withheld_*, too_close, or is still pending."""
         return {**self._counts, "input_age": self._input_age, "pending": self._pairing.pending}
 
     # ------------------------------------------------------------------ callbacks
 
     def _on_odometry(self, msg: Odometry) -> None:
         self._counts["odometry_received"] += 1
-        key = stamp_to_ns(msg.header.stamp)
+        odom_frame, child_frame, _ = self._settings.frames
+        try:
+            key = checked_stamp_ns(msg.header.stamp)
+            check_frame("odometry frame_id", msg.header.frame_id, odom_frame)
+            check_frame("odometry child_frame_id", msg.child_frame_id, child_frame)
+        except RejectedInput as err:
+            self._reject("odometry", err)
+            return
         if self._newest is not None and key <= self._newest:
             if key == self._newest:  # re-sent (lockstep) or duplicated: not estimated twice
                 self._counts["duplicates_ignored"] += 1
                 if self._last_out_ns == key:  # re-send the answer, in case it was lost while connecting
+                    self._counts["resent"] += 1
                     self._publisher.publish(self._out)
                 return
+            if key == 0:
+                self._note("zero_stamps", f"odometry stamped 0 after t = {self._newest / 1e9:.9f} s (an unset "
+                           "header, or a source restarted at t = 0): treated as time going backwards")
             self._restart(self._newest, key)
         self._newest = key
+        self._rate.add(key / 1e9)
         try:
             t, eta, eta_dot = odometry_to_state(msg)
             sample = (t, eta, eta_dot, msg.header.stamp)
+        except SingularAttitudeError as err:
+            self._note("withheld_singular_attitude", f"odometry at {key / 1e9:.9f} s: {err}; no estimate, the "
+                       "estimator holds its state")
+            sample = None
         except ValueError as err:
-            self._reject(err)
+            self._reject("odometry", err)
             sample = None  # still queued, so the next sample pairs with the control it wants
+        else:
+            problem = odometry_covariance_problem(msg)
+            if problem is not None:
+                self._note("covariance_garbage", f"{problem} (not used by the estimator: sample estimated)")
         now = time.monotonic()
         self._pairing.add_primary(key, sample, now)
         self._release(now)
 
     def _on_control(self, msg: WrenchStamped) -> None:
         self._counts["controls_received"] += 1
-        key = stamp_to_ns(msg.header.stamp)
+        try:
+            key = checked_stamp_ns(msg.header.stamp)
+            check_frame("control frame_id", msg.header.frame_id, self._settings.frames[2])
+        except RejectedInput as err:
+            self._reject("control", err)
+            return
         if self._await_control_loop:
             if self._newest is not None and key > self._newest:  # a leftover of the run before the reset
                 self._counts["stale_controls_dropped"] += 1
                 return
             self._await_control_loop = False
-        self._pairing.add_secondary(key, (key, control_to_input(msg)))
+        try:
+            u = self._settings.limits.check(control_to_input(msg))
+        except ValueError as err:
+            self._reject("control", err)
+            u = None  # still paired: the odometry waiting for it is withheld at once, not after a timeout
+        self._pairing.add_secondary(key, (key, u))
         if self._pairing.pending:
             self._release(time.monotonic())
 
@@ -340,25 +448,41 @@ class EstimatorNode(Node):
 
     def _process(self, pair: Pair) -> None:
         self._counts["exact_pairs" if pair.exact else "stale_pairs"] += 1
-        if pair.primary is None:  # rejected at conversion (already counted)
+        if pair.primary is None:  # refused at conversion (already counted)
             return
         t, eta, eta_dot, stamp = pair.primary
-        if pair.secondary is None:
+        timing = self._settings.timing
+        last = self._last_update_ns
+        step = timing.classify(None if last is None else (pair.stamp - last) / 1e9)
+        if step == "too_close":
+            self._note("too_close", f"odometry at {t:.9f} s is {(pair.stamp - last) / 1e9:.6f} s after the last "
+                       f"update (< {timing.min_period_fraction:g} dt): skipped")
+            return
+        if step == "gap":
+            self._note("gap_reinits", f"odometry at {t:.9f} s is {(pair.stamp - last) / 1e9:.6f} s after the last "
+                       f"update (> max_gap {timing.max_gap:g} s): estimator re-initialized")
+            self._estimator.reset()
+        if step == "update":
+            control = self._usable_control(pair, timing)
+            if control is None:
+                return
+            u, age = control
+        else:  # the estimator is fresh: this update only initializes it
             u, age = self._hover, math.nan
-        else:
-            control_key, u = pair.secondary
-            age = (pair.stamp - control_key) * 1e-9
         start = time.perf_counter()
         try:
             wrench = self._estimator.update(t, eta, eta_dot, u)
         except ValueError as err:
-            self._reject(err)
+            self._reject("estimate", err)
             return
         self._update_seconds += time.perf_counter() - start
         if not math.isfinite(sum(wrench.tolist())):
-            self._reject(f"non-finite estimate at t={t} (eta {eta.tolist()}); estimator reset")
+            self._reject("estimate", RejectedInput("non_finite", f"non-finite estimate at t={t} (eta "
+                                                                 f"{eta.tolist()}); estimator reset"))
             self._estimator.reset()
+            self._last_update_ns = None
             return
+        self._last_update_ns = pair.stamp
         self._counts["samples"] += 1
         self._input_age = age
         if not age <= self._input_age_max:  # also replaces nan
@@ -366,47 +490,79 @@ class EstimatorNode(Node):
         self._publisher.publish(fill_wrench_msg(self._out, stamp, wrench, eta[3:], self._settings.wrench_frame))
         self._last_out_ns = pair.stamp
 
+    def _usable_control(self, pair: Pair, timing: SampleTiming) -> tuple[Any, float] | None:
+        """(u, age s) of the pair's control if an update may use it; else None (withheld, counted, logged)."""
+        at = f"odometry at {pair.stamp / 1e9:.9f} s"
+        if pair.secondary is None:
+            self._note("withheld_no_control", f"{at}: no control received yet: estimate withheld")
+            return None
+        control_key, u = pair.secondary
+        age = (pair.stamp - control_key) / 1e9
+        if u is None:
+            self._note("withheld_rejected_control", f"{at}: its control was refused: estimate withheld")
+            return None
+        if not timing.control_usable(age):
+            self._note("withheld_stale_control", f"{at}: the latest control is {age:.6f} s old (> max_control_age "
+                       f"{timing.max_control_age:g} s): estimate withheld")
+            return None
+        return u, age
+
     def _restart(self, last: int, key: int) -> None:
         """Odometry went back in time: process what is queued, then start the estimator and pairing afresh."""
         self._release(math.inf)
         self._estimator.reset()
+        self._last_update_ns = None
         self._pairing.reset()
         self._newest = None
         self._await_control_loop = True
-        self._counts["resets"] += 1
-        self.get_logger().warning(f"odometry stamp went backwards ({last * 1e-9:.9f} s -> {key * 1e-9:.9f} s): "
-                                  "estimator reset (bag loop or restarted source?)",
-                                  throttle_duration_sec=LOG_THROTTLE)
+        self._note("resets", f"odometry stamp went backwards ({last / 1e9:.9f} s -> {key / 1e9:.9f} s): "
+                   "estimator reset (bag loop or restarted source?)")
 
-    def _reject(self, reason: Any) -> None:
+    def _reject(self, stream: str, err: ValueError) -> None:
+        """Count a refused message of stream (odometry, control, estimate) by the kind of its RejectedInput."""
         self._counts["rejected_inputs"] += 1
-        self.get_logger().warning(f"rejected input ({self._counts['rejected_inputs']} so far): {reason}",
-                                  throttle_duration_sec=LOG_THROTTLE)
+        kind = err.kind if isinstance(err, RejectedInput) else "refused"
+        self._note(f"{stream}_{kind}", f"rejected {stream}: {err}")
+
+    def _note(self, counter: str, text: str) -> None:
+        """Count a bad-input event; warn with its count at most once per LOG_THROTTLE s (wall) per counter."""
+        self._counts[counter] = self._counts.get(counter, 0) + 1
+        now = time.monotonic()
+        if now - self._logged.get(counter, -math.inf) >= LOG_THROTTLE:
+            self._logged[counter] = now
+            self.get_logger().warning(f"{text} [{counter}: {self._counts[counter]} so far]")
 
     # ------------------------------------------------------------------ diagnostics
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """The status published on /diagnostics, named "<namespace/node>: wrench estimator": the estimator's
         diagnostics() plus input_age (s, odometry stamp - control stamp used; input_age_max over the report
-        period) and the counters of stats(). WARN when pairs went stale or inputs were rejected since the
-        last report, else OK."""
-        counts = self._counts
-        stale, rejected = counts["stale_pairs"], counts["rejected_inputs"]
-        level, message = DiagnosticStatus.OK, "ok"
-        if counts["samples"] == 0:
-            message = "no odometry processed yet"
-        if (stale, rejected) != self._reported:
-            level = DiagnosticStatus.WARN
-            message = (f"{stale - self._reported[0]} stale pairs, {rejected - self._reported[1]} rejected inputs "
-                       "since the last report")
+        period), odometry_rate (Hz) and max_stamp_step (s) measured from the stamps over the report period, and
+        the counters of stats(). WARN when a bad-input counter (BAD_INPUT_COUNTS) grew since the last report or
+        the measured rate is off nominal (the message says which), else OK."""
+        counts, before = self._counts, self._reported
+        rate, largest = self._rate.measured()
+        problems = []
+        for key in BAD_INPUT_COUNTS:
+            if counts[key] != before.get(key, 0):
+                text = f"{counts[key] - before.get(key, 0)} {key.replace('_', ' ')}"
+                if key == "rejected_inputs":
+                    kinds = [f"{k} {counts[k] - before.get(k, 0)}" for k in REJECTION_COUNTS
+                             if counts[k] != before.get(k, 0)]
+                    text += f" ({', '.join(kinds)})"
+                problems.append(text)
+        if not self._settings.timing.rate_plausible(rate):
+            problems.append(f"odometry rate {rate:.3g} Hz, nominal {1 / self._settings.dt:.3g} Hz")
+        level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        if problems:
+            message = f"since the last report: {', '.join(problems)}"
+        else:
+            message = "ok" if counts["samples"] else "no odometry processed yet"
         values = {"estimator": self._settings.estimator, "wrench_frame": self._settings.wrench_frame}
         values.update(self._estimator.diagnostics())
         values["us_per_step"] = 1e6 * self._update_seconds / counts["samples"] if counts["samples"] else math.nan
-        values.update(input_age=self._input_age, input_age_max=self._input_age_max,
-                      **{k: counts[k] for k in ("exact_pairs", "stale_pairs", "rejected_inputs", "samples",
-                                                "duplicates_ignored", "resets", "stale_controls_dropped",
-                                                "odometry_received", "controls_received")},
-                      pending=self._pairing.pending)
+        values.update(input_age=self._input_age, input_age_max=self._input_age_max, odometry_rate=rate,
+                      max_stamp_step=largest, **counts, pending=self._pairing.pending)
         fqn = self.get_fully_qualified_name()
         return DiagnosticStatus(level=level, name=f"{fqn.lstrip('/')}: wrench estimator", message=message,
                                 hardware_id=fqn,
@@ -414,8 +570,9 @@ class EstimatorNode(Node):
 
     def publish_diagnostics(self) -> None:
         status = self.diagnostic_status()
-        self._reported = (self._counts["stale_pairs"], self._counts["rejected_inputs"])
+        self._reported = dict(self._counts)
         self._input_age_max = math.nan
+        self._rate.new_period()
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics.publish(msg)

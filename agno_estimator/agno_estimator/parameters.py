@@ -4,11 +4,14 @@ A node lists its parameters once, as a table of :class:`ParameterSpec`. :class:`
 them with descriptors (description, range, read-only), builds the node's core config from the values
 (the core's dataclasses validate), and re-validates every ``set_parameters`` request the same way:
 an invalid request is refused with the core's reason and changes nothing; a valid one is applied
-through the node's ``apply`` callback at once (no restart).
+through the node's ``apply`` callback at once (no restart). Every refusal names the parameters it was
+about (the core's reason may not: e.g. a pairing timeout); a start-up value for a parameter the node
+does not have (a typo in a params file or ``-p``) is logged as ignored, not dropped silently.
 """
 
 from __future__ import annotations
 
+from array import array
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
@@ -58,6 +61,13 @@ class ParameterTable(Generic[Config]):
                 node.declare_parameter(spec.name, spec.default, spec.descriptor())
             except (InvalidParameterValueException, InvalidParameterTypeException) as err:
                 raise ValueError(f"{node.get_name()}: invalid parameter {spec.name!r}: {err}") from err
+        # rclpy's store of the start-up values (-p, --params-file, parameter_overrides); it keeps values for
+        # undeclared names without a word.
+        self._given = {name: p.value for name, p in getattr(node, "_parameter_overrides", {}).items()}
+        unknown = sorted(name for name in self._given if not node.has_parameter(name))
+        if unknown:
+            node.get_logger().warning(f"ignoring parameter(s) {unknown}: this node has no such parameter "
+                                      f"(a typo in the params file or -p?); its parameters: {sorted(self.specs)}")
         self.config: Config = self._checked(self.values())
         apply(self.config)
         self._pending: Config | None = None
@@ -71,7 +81,9 @@ class ParameterTable(Generic[Config]):
         try:
             return self._build(values)
         except (ValueError, TypeError) as err:
-            raise ValueError(f"{self._node.get_name()}: invalid parameters: {err}") from err
+            given = {name: v for name, v in self._given.items() if name in self.specs}
+            raise ValueError(f"{self._node.get_name()}: invalid parameters: {err} (values given: "
+                             f"{_listing(given) or 'none, all defaults'})") from err
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         changes = {p.name: p.value for p in params if p.name in self.specs}
@@ -81,10 +93,19 @@ class ParameterTable(Generic[Config]):
             self._pending = self._build({**self.values(), **changes})
         except (ValueError, TypeError) as err:
             self._pending = None
-            return SetParametersResult(successful=False, reason=str(err))
+            return SetParametersResult(successful=False, reason=f"{_listing(changes)} refused: {err}")
         return SetParametersResult(successful=True)
 
     def _on_applied(self, params: list[Parameter]) -> None:
         if self._pending is not None and any(p.name in self.specs for p in params):
             self.config, self._pending = self._pending, None
             self._apply(self.config)
+
+
+def _plain(value: Any) -> Any:
+    """A parameter value with arrays (rclpy returns array('d')) as lists."""
+    return [_plain(v) for v in value] if isinstance(value, list | tuple | array) else value
+
+
+def _listing(values: dict[str, Any]) -> str:
+    return ", ".join(f"{name}={_plain(v)!r}" for name, v in values.items())

@@ -2,7 +2,8 @@
 
 rclpy.init, build the node, spin until Ctrl-C / SIGTERM / external shutdown (or until ``done()``), clean up.
 Exit status 0 (also when a signal arrives during start-up), 2 if the node refused its start-up parameters
-(the ParameterTable's reason is printed).
+(the ParameterTable's reason is printed) or rcl refused the command line, e.g. an unreadable or malformed
+``--params-file`` (rcl's reason, which names the file and line, is printed without a traceback).
 
 Executor: rclpy's SingleThreadedExecutor by default; ``AGNO_EXECUTOR=events`` selects rclpy's experimental
 EventsExecutor, whose C++ event queue is about twice as fast here (the lockstep loop is a chain of four
@@ -12,11 +13,13 @@ nodes, so this sets the run's speed) but which once crashed (SIGSEGV) while shut
 from __future__ import annotations
 
 import os
+import re
 import sys
 from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
 
@@ -34,7 +37,12 @@ def make_executor(context=None) -> Executor:
 def run(make_node: Callable[[], Node], args: list[str] | None = None, name: str = "node",
         done: Callable[[Node], bool] | None = None, finish: Callable[[Node], None] | None = None) -> int:
     """Run one node; ``done(node)`` ends the spin early (checked every 0.1 s), then ``finish(node)`` runs."""
-    rclpy.init(args=args)  # installs rclpy's SIGINT/SIGTERM handlers: they shut the context down
+    try:
+        rclpy.init(args=args)  # installs rclpy's SIGINT/SIGTERM handlers: they shut the context down
+    except _rclpy.RCLError as err:
+        # Drop rcl's C source locations (", at /project/src/parse.c:782"): file and line of the YAML remain.
+        print(f"{name}: cannot start: {re.sub(r', at [^,]+:[0-9]+', '', str(err)).strip()}", file=sys.stderr)
+        return 2
     executor = node = None
     status = 0
     try:
@@ -53,7 +61,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, name: str 
         if not rclpy.ok():
             pass  # the context was shut down (a signal) mid-way: a clean stop
         elif isinstance(err, ValueError):
-            print(f"{name}: {err}", file=sys.stderr)
+            print(f"{name}: {err}{_params_files(args)}", file=sys.stderr)
             status = 2
         else:
             raise
@@ -64,3 +72,10 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, name: str 
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def _params_files(args: list[str] | None) -> str:
+    """' (params files: a.yaml, b.yaml)' for the --params-file arguments of the command line, else ''."""
+    argv = sys.argv if args is None else args
+    files = [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == "--params-file"]
+    return f" (params files: {', '.join(files)})" if files else ""

@@ -6,6 +6,14 @@
     wrench_frame: world        # 'world' (frame_id world) | 'body' (frame_id base_link)
     dt: 0.01                   # s, nominal sample period
     control_timeout: 0.05      # s wall: odometry waits this long for its control, then uses the latest
+    # Bad input (see estimator_node's docstring): what an update may use, and what it must come with.
+    max_control_age: 0.05      # s stamp time: an older control (or none) withholds the estimate; >= dt
+    max_gap: 0.1               # s stamp time: a longer step between updates re-initializes the estimator; > dt
+    min_period_fraction: 0.1   # a sample closer than this * dt to the last update is skipped
+    control_limit_margin: 0.1  # controls beyond the rotors' range widened by this fraction are refused
+    odom_frame_id: world       # expected odom header.frame_id ('' = not checked)
+    odom_child_frame_id: base_link
+    control_frame_id: base_link
 
 /**/agno_estimator:
   ros__parameters:

@@ -6,10 +6,20 @@ on the channels x, y, z (world ENU, m) and psi (rad), driven by the estimated [f
 and the world-z torque m_z (N m). The reference moves *with* the push. Defaults are Table I
 (M_a = 0.95 kg, B_a = 1.54 N s/m, K_a = 0 N/m; the same numbers in rotational units for psi).
 
-Safety: the reference velocity and acceleration (relative to the desired trajectory) are clipped to
-limits, and the reference position is kept inside an optional box around the start. In ``hold`` mode
-(stale or implausible estimate) the wrench is ignored and the reference brakes to rest at the
-acceleration limit, then stays put.
+Safety, whatever the estimates and their timing:
+
+* Hold: with ``hold=True``, or an estimate that is not 4 finite values each within ``wrench_bound``
+  (implausible), the wrench is ignored and the reference brakes to rest (relative to eta_d) at the
+  acceleration limit, then stays put.
+* The velocity relative to eta_d stays within ``velocity_limit`` and changes by at most
+  ``acceleration_limit * dt`` per update. The acceleration limit has the last word: when a live
+  config change lowers the velocity limit below the current speed, the reference brakes down to it.
+* The position stays inside the ``workspace`` box around the start: towards a wall the speed is capped
+  at the speed from which braking at the acceleration limit still stops before the wall, so the
+  reference slows down to the wall instead of hitting it (with eta_d at rest this never needs more than
+  the acceleration limit). A reference found outside (after a workspace change, or an eta_d moving
+  out) is put back on the wall; its velocity then brakes within the acceleration limit.
+* ``update`` times must be finite and increase: otherwise ValueError and the state is unchanged.
 """
 
 from __future__ import annotations
@@ -24,22 +34,47 @@ from .control import Reference
 CHANNELS = (0, 1, 2, 5)  # x, y, z, psi in eta
 
 
-def _vector4(name: str, values, allow_zero: bool) -> np.ndarray:
-    arr = np.asarray(values, dtype=float).reshape(-1)
+def _vector(name: str, values, size: int, allow_zero: bool, allow_inf: bool = False) -> np.ndarray:
+    """``values`` as ``size`` floats (one value: repeated), each > 0 (>= 0 with allow_zero), finite unless
+    allow_inf; otherwise ValueError naming AdmittanceConfig.<name>."""
+    try:
+        arr = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        arr = np.full(0, math.nan)  # not numbers: refused below with the same message
     if arr.size == 1:
-        arr = np.repeat(arr, 4)
-    ok = arr.shape == (4,) and np.all(np.isfinite(arr)) and np.all(arr >= 0 if allow_zero else arr > 0)
+        arr = np.repeat(arr, size)
+    ok = (arr.shape == (size,) and not np.any(np.isnan(arr)) and (allow_inf or np.all(np.isfinite(arr)))
+          and np.all(arr >= 0 if allow_zero else arr > 0))
     if not ok:
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"AdmittanceConfig.{name} must be 4 finite values {bound} (x, y, z, psi), got {values}")
+        what = "values" if allow_inf else "finite values"
+        bound = ">= 0" if allow_zero else "> 0" + (" (inf: none)" if allow_inf else "")
+        axes = "(x, y, z, psi)" if size == 4 else "(x, y, z)"
+        raise ValueError(f"AdmittanceConfig.{name} must be {size} {what} {bound} {axes}, got {values!r}")
     return arr
+
+
+def stopping_speed(distance: float, a_max: float, dt: float) -> float:
+    """Largest speed (m/s) towards a wall ``distance`` m away that an update of dt s may command and still
+    stop before the wall braking at a_max (m/s^2): the root of dt v + v^2 / (2 a_max) = distance (this
+    update moves dt v; braking afterwards takes at most v^2 / (2 a_max))."""
+    if distance <= 0:
+        return 0.0
+    if math.isinf(distance):
+        return math.inf
+    return 2 * distance / (dt + math.sqrt(dt * dt + 2 * distance / a_max))  # cancellation-free form
 
 
 @dataclass(frozen=True)
 class AdmittanceConfig:
     """Virtual mass (kg | kg m^2), damping (N s/m | N m s/rad), stiffness (N/m | N m/rad), velocity limit
     (m/s | rad/s), acceleration limit (m/s^2 | rad/s^2), each for (x, y, z, psi); workspace: half-widths of
-    the allowed box around the start pose for (x, y, z) in m (inf: unbounded)."""
+    the allowed box around the start pose for (x, y, z) in m (inf: unbounded); wrench_bound: largest
+    plausible |f_x|, |f_y|, |f_z| (N) and |m_z| (N m) of an estimate (inf: no bound).
+
+    The default bound, 50 N and 20 N m, is well beyond a hand push and beyond what the carrier can
+    balance (2 x 35 N of thrust against 38 N of weight; about 26 N sideways at the 0.6 rad tilt limit):
+    such an estimate is an estimator fault, and following it would throw the reference at its limits.
+    The paper70 run's estimates stay below 7 N and 1.6 N m."""
 
     mass: tuple[float, ...] = (0.95, 0.95, 0.95, 0.95)
     damping: tuple[float, ...] = (1.54, 1.54, 1.54, 1.54)
@@ -47,16 +82,16 @@ class AdmittanceConfig:
     velocity_limit: tuple[float, ...] = (2.0, 2.0, 1.5, 0.6)
     acceleration_limit: tuple[float, ...] = (3.0, 3.0, 3.0, 0.3)
     workspace: tuple[float, float, float] = (math.inf, math.inf, math.inf)
+    wrench_bound: tuple[float, ...] = (50.0, 50.0, 50.0, 20.0)
 
     def __post_init__(self) -> None:
-        _vector4("mass", self.mass, allow_zero=False)
-        _vector4("damping", self.damping, allow_zero=True)
-        _vector4("stiffness", self.stiffness, allow_zero=True)
-        _vector4("velocity_limit", self.velocity_limit, allow_zero=False)
-        _vector4("acceleration_limit", self.acceleration_limit, allow_zero=False)
-        box = np.asarray(self.workspace, dtype=float)
-        if box.shape != (3,) or np.any(np.isnan(box)) or np.any(box <= 0):
-            raise ValueError(f"AdmittanceConfig.workspace must be 3 values > 0 m (inf allowed), got {self.workspace}")
+        for name, size, allow_zero, allow_inf in self._FIELDS:
+            _vector(name, getattr(self, name), size, allow_zero, allow_inf)
+
+    # name, size, zero allowed, inf allowed
+    _FIELDS = (("mass", 4, False, False), ("damping", 4, True, False), ("stiffness", 4, True, False),
+               ("velocity_limit", 4, False, False), ("acceleration_limit", 4, False, False),
+               ("workspace", 3, False, True), ("wrench_bound", 4, False, True))
 
 
 class AdmittanceFilter:
@@ -64,16 +99,17 @@ class AdmittanceFilter:
 
     def __init__(self, config: AdmittanceConfig = AdmittanceConfig(), start: np.ndarray | None = None) -> None:
         self.config = config
-        self._m, self._b, self._k, self._v_max, self._a_max = (
-            tuple(_vector4(name, getattr(config, name), allow_zero).tolist()) for name, allow_zero in
-            (("mass", False), ("damping", True), ("stiffness", True), ("velocity_limit", False),
-             ("acceleration_limit", False)))
-        self._box = tuple(float(v) for v in config.workspace)
+        self._m, self._b, self._k, self._v_max, self._a_max, self._box, self._bound = (
+            tuple(_vector(name, getattr(config, name), size, allow_zero, allow_inf).tolist())
+            for name, size, allow_zero, allow_inf in AdmittanceConfig._FIELDS)
         self.reset(np.zeros(6) if start is None else start)
 
     def reset(self, start: np.ndarray) -> None:
-        """Start at rest at the pose ``start`` (eta, 6)."""
-        self._start = np.asarray(start, dtype=float)[list(CHANNELS)].tolist()
+        """Start at rest at the pose ``start`` (eta, 6 finite values)."""
+        start = np.asarray(start, dtype=float).reshape(-1)
+        if start.shape != (6,) or not np.all(np.isfinite(start)):
+            raise ValueError(f"AdmittanceFilter: start must be eta, 6 finite values, got {start.tolist()}")
+        self._start = start[list(CHANNELS)].tolist()
         self._pos = list(self._start)
         self._vel = [0.0] * 4
         self._acc = [0.0] * 4
@@ -86,36 +122,50 @@ class AdmittanceFilter:
         new._t = self._t
         return new
 
+    def usable(self, wrench) -> bool:
+        """True if ``wrench`` is an estimate the reference may follow: 4 finite values, each within wrench_bound."""
+        w = np.asarray(wrench, dtype=float).reshape(-1)
+        return w.shape == (4,) and bool(np.all(np.abs(w) <= self._bound))  # NaN compares False
+
     def update(self, t: float, wrench, desired: Reference | None = None, hold: bool = False) -> Reference:
         """Advance to time t (s) with the estimate wrench = [f_x, f_y, f_z, m_z] (world, N, N m).
 
         desired: eta_d trajectory (default: hold the start pose). hold: ignore the wrench and brake to rest.
-        Non-finite wrench entries are treated as hold.
+        An unusable wrench (see ``usable``) is a hold. Raises ValueError (state unchanged) if t is not finite
+        or not after the previous update, or desired is not finite.
         """
+        t = float(t)
+        if not math.isfinite(t) or (self._t is not None and not t > self._t):
+            raise ValueError(f"AdmittanceFilter: time must be finite and increase, got t={t} after {self._t}")
+        hold = hold or not self.usable(wrench)
         wrench = np.asarray(wrench, dtype=float).reshape(-1).tolist()
-        hold = hold or len(wrench) != 4 or not math.isfinite(sum(wrench))
-        dt = 0.0 if self._t is None else t - self._t
-        if self._t is not None and dt <= 0:
-            raise ValueError(f"AdmittanceFilter: time must increase, got t={t} after {self._t}")
-        self._t = t
         d_pos, d_vel, d_acc = self._desired(desired)
+        dt = 0.0 if self._t is None else t - self._t
+        self._t = t
         for i in range(4):
+            a_max = self._a_max[i]
             err_v = self._vel[i] - d_vel[i]
             if hold:
+                acc = 0.0
                 # Brake at the acceleration limit, landing exactly on rest.
-                acc = -math.copysign(min(self._a_max[i], abs(err_v) / dt), err_v) if dt > 0 else 0.0
+                target = err_v - math.copysign(min(a_max * dt, abs(err_v)), err_v)
             else:
                 acc = (wrench[i] - self._b[i] * err_v - self._k[i] * (self._pos[i] - d_pos[i])) / self._m[i]
-            acc = min(max(acc, -self._a_max[i]), self._a_max[i])
+                acc = min(max(acc, -a_max), a_max)
+                target = err_v + dt * acc
             if dt > 0:
-                # Semi-implicit Euler: velocity first, then position with the new velocity.
-                new_err_v = min(max(err_v + dt * acc, -self._v_max[i]), self._v_max[i])
+                lo, hi = -self._v_max[i], self._v_max[i]
+                if i < 3:  # towards each wall no faster than the speed that still stops before it
+                    to_wall = self._start[i] + self._box[i] - self._pos[i], self._pos[i] - self._start[i] + self._box[i]
+                    hi = min(hi, stopping_speed(to_wall[0], a_max, dt) - d_vel[i])
+                    lo = max(lo, -stopping_speed(to_wall[1], a_max, dt) - d_vel[i])
+                # Semi-implicit Euler: velocity first (the acceleration limit has the last word), then position.
+                new_err_v = min(max(min(max(target, lo), hi), err_v - a_max * dt), err_v + a_max * dt)
                 acc = (new_err_v - err_v) / dt
                 self._vel[i] = d_vel[i] + new_err_v
                 self._pos[i] += dt * self._vel[i]
                 if i < 3 and abs(self._pos[i] - self._start[i]) > self._box[i]:
                     self._pos[i] = self._start[i] + math.copysign(self._box[i], self._pos[i] - self._start[i])
-                    self._vel[i] = 0.0
             self._acc[i] = d_acc[i] + acc
         return self.reference()
 
@@ -123,7 +173,10 @@ class AdmittanceFilter:
         if desired is None:
             return self._start, (0.0,) * 4, (0.0,) * 4
         idx = list(CHANNELS)
-        return desired.eta[idx].tolist(), desired.eta_dot[idx].tolist(), desired.eta_ddot[idx].tolist()
+        values = desired.eta[idx].tolist(), desired.eta_dot[idx].tolist(), desired.eta_ddot[idx].tolist()
+        if not all(math.isfinite(v) for part in values for v in part):
+            raise ValueError("AdmittanceFilter: desired trajectory must be finite")
+        return values
 
     def reference(self) -> Reference:
         eta, eta_dot, eta_ddot = np.zeros(6), np.zeros(6), np.zeros(6)

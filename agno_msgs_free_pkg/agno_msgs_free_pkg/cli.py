@@ -1,6 +1,7 @@
 """``agno-sim``: the closed-loop offline run from the command line.
 
     agno-sim --scenario paper70 [--noise] [--seed 0] [--driver agno] [--estimators agno,ekf] --out DIR
+    agno-sim --scenario-file my_push.yaml ... (a YAML keyframe table, see scenarios.load_scenario)
 
 Writes DIR/metrics.json ({estimator: {"rmse": {fx, fy, fz, mz}, "us_per_step": ...}}, m_z about world z),
 DIR/log.npz (every array of the run), DIR/log.csv (t, truth and estimates in the four channels) and the
@@ -18,8 +19,8 @@ import numpy as np
 
 from .estimators import available_estimators
 from .metrics import CHANNELS, format_table, metrics_table
-from .scenarios import SCENARIOS, MeasurementNoise, get_scenario
-from .simulation import SimulationLog, run_closed_loop
+from .scenarios import SCENARIOS, MeasurementNoise, get_scenario, load_scenario
+from .simulation import run_closed_loop
 
 
 def _progress_bar(stream):
@@ -38,28 +39,43 @@ def _progress_bar(stream):
     return show
 
 
-def write_outputs(log: SimulationLog, out: Path, figures: bool = True) -> dict:
-    """metrics.json, log.npz, log.csv and (optionally) the figures; returns the metrics table."""
+def results(log) -> dict:
+    """The metrics table of a run's log (a simulation.SimulationLog or an evaluation.EvaluationLog); without truth
+    (truth_world None) the RMSEs are null."""
+    if log.truth_world is not None:
+        return metrics_table(log.truth_world, log.estimates_world, log.us_per_step)
+    return {name: {"rmse": None, "us_per_step": log.us_per_step[name]} for name in log.estimates_world}
+
+
+def write_outputs(log, out: Path, figures: bool = True) -> dict:
+    """metrics.json, log.npz, log.csv and (optionally) the figures; returns the metrics table.
+
+    log: a simulation.SimulationLog or an evaluation.EvaluationLog. Without truth (truth_world None) the
+    RMSEs are null and only the estimates are written (no figures: they compare with truth)."""
     out.mkdir(parents=True, exist_ok=True)
-    table = metrics_table(log.truth_world, log.estimates_world, log.us_per_step)
+    truth, table = log.truth_world, results(log)
     (out / "metrics.json").write_text(json.dumps(table, indent=2) + "\n")
     np.savez_compressed(out / "log.npz", **log.arrays())
-    header = ["t"] + [f"truth_{c}" for c in CHANNELS]
-    columns = [log.t[:, None], log.truth_world]
+    header, columns = ["t"], [log.t[:, None]]
+    if truth is not None:
+        header += [f"truth_{c}" for c in CHANNELS]
+        columns.append(truth)
     for name, est in log.estimates_world.items():
         header += [f"{name}_{c}" for c in CHANNELS]
         columns.append(est)
     np.savetxt(out / "log.csv", np.hstack(columns), delimiter=",", header=",".join(header), comments="", fmt="%.6g")
-    if figures:
+    if figures and truth is not None:
         from .plotting import write_figures  # matplotlib only when figures are asked for
 
-        write_figures(log.t, log.eta[:, :3], log.truth_world, log.estimates_world, out, phases=log.phases)
+        write_figures(log.t, log.eta[:, :3], truth, log.estimates_world, out, phases=log.phases)
     return table
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="agno-sim", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="paper70", choices=sorted(SCENARIOS))
+    parser.add_argument("--scenario-file", type=Path, default=None,
+                        help="YAML keyframe table (scenarios.load_scenario) to run instead of --scenario")
     parser.add_argument("--noise", action="store_true", help="motion-capture measurement noise (ERRATA model)")
     parser.add_argument("--seed", type=int, default=0, help="noise seed (numpy Generator)")
     parser.add_argument("--driver", default="agno", help="estimator whose output drives the admittance loop")
@@ -74,7 +90,10 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [n for n in [args.driver, *names] if n not in known]
     if unknown:
         parser.error(f"unknown estimator(s) {unknown}; available: {', '.join(known)}")
-    scenario = get_scenario(args.scenario)
+    try:
+        scenario = load_scenario(args.scenario_file) if args.scenario_file else get_scenario(args.scenario)
+    except ValueError as err:
+        parser.error(str(err))
     if args.duration is not None:
         if not 0 < args.duration <= scenario.duration:
             parser.error(f"--duration must be in (0, {scenario.duration}] s")

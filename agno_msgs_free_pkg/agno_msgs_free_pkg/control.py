@@ -50,7 +50,10 @@ class Reference:
 
 
 def _positive(name: str, values, length: int) -> np.ndarray:
-    arr = np.asarray(values, dtype=float).reshape(-1)
+    try:
+        arr = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        arr = np.full(0, math.nan)  # not numbers: refused below with the same message
     if arr.size == 1:
         arr = np.repeat(arr, length)
     if arr.shape != (length,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
@@ -86,6 +89,9 @@ class PositionGains:
             raise ValueError(f"PositionGains.max_tilt must be in (0, pi/2) rad, got {self.max_tilt}")
 
 
+G1_MAX = 10.0  # largest NFTSMC exponent g1 accepted (see AttitudeGains)
+
+
 @dataclass(frozen=True)
 class AttitudeGains:
     """NFTSMC gains per axis (phi, theta, psi): alpha, beta (>0), g1 > g2 in (1, 2), k1 (1/s^2 per rad... ),
@@ -105,8 +111,11 @@ class AttitudeGains:
     def __post_init__(self) -> None:
         for name in ("alpha", "beta", "k1", "k2"):
             _positive(f"AttitudeGains.{name}", getattr(self, name), 3)
-        if not (1 < self.g2 < 2 and self.g1 > self.g2):
-            raise ValueError(f"AttitudeGains: need 1 < g2 < 2 and g1 > g2, got g1={self.g1}, g2={self.g2}")
+        # g1 bounded: |e|^g1 explodes for errors above 1 rad (float overflow past g1 ~ 620 at e = pi; g1 = inf
+        # gives NaN torques); the NFTSMC literature uses g1 of 1.5-3.
+        if not (1 < self.g2 < 2 and self.g2 < self.g1 <= G1_MAX):
+            raise ValueError(f"AttitudeGains: need 1 < g2 < 2 and g1 > g2, g1 <= {G1_MAX:g}, got g1={self.g1}, "
+                             f"g2={self.g2}")
         if not 0 < self.rho < 1:
             raise ValueError(f"AttitudeGains.rho must be in (0, 1), got {self.rho}")
         _positive("AttitudeGains.filter_bandwidth", self.filter_bandwidth, 1)

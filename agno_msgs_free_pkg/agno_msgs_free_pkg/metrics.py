@@ -37,6 +37,7 @@ def format_table(table: dict[str, dict]) -> str:
     lines = [f"{'estimator':<14}" + "".join(f"{c + (' [N m]' if c == 'mz' else ' [N]'):>12}" for c in CHANNELS)
              + f"{'us/step':>10}"]
     for name, row in table.items():
-        lines.append(f"{name:<14}" + "".join(f"{row['rmse'][c]:>12.4f}" for c in CHANNELS)
+        rmses = row["rmse"] or dict.fromkeys(CHANNELS, math.nan)  # None: no truth to compare with
+        lines.append(f"{name:<14}" + "".join(f"{rmses[c]:>12.4f}" for c in CHANNELS)
                      + f"{row['us_per_step']:>10.1f}")
     return "\n".join(lines)

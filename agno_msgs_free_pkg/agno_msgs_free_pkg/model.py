@@ -17,6 +17,7 @@ All functions are pure and allocate small numpy arrays; angles in rad.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -48,13 +49,19 @@ class VehicleParams:
     inertia_matrix: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        # Types and sizes first, each named, so the relations below compare numbers only.
+        for name in ("mass", "g", "quad_mass", "payload_radius", "arm_length", "thrust_coefficient",
+                     "drag_coefficient", "max_thrust_per_uav"):
+            _finite_number(name, getattr(self, name))
+        for i, value in enumerate(_sized("inertia", self.inertia, 3, "(Ixx, Iyy, Izz) in kg m^2")):
+            _finite_number(f"inertia[{i}]", value)
+        for j, s in enumerate(_sized("attachments", self.attachments, 2, "two 3-vectors s_1, s_2 in m")):
+            for i, value in enumerate(_sized(f"attachments[{j}]", s, 3, "a 3-vector in m")):
+                _finite_number(f"attachments[{j}][{i}]", value)
         checks = [
             (self.mass > 0, f"mass must be > 0 kg, got {self.mass}"),
-            (len(self.inertia) == 3, f"inertia must be (Ixx, Iyy, Izz), got {self.inertia}"),
             (all(i > 0 for i in self.inertia), f"inertias must be > 0 kg m^2, got {self.inertia}"),
             (self.g > 0, f"g must be > 0 m/s^2, got {self.g}"),
-            (len(self.attachments) == 2 and all(len(s) == 3 for s in self.attachments),
-             "attachments must be two 3-vectors"),
             (0 < 2 * self.quad_mass < self.mass,
              f"quad_mass must satisfy 0 < 2*quad_mass < mass, got {self.quad_mass}"),
             (self.payload_radius > 0, "payload_radius must be > 0 m"),
@@ -65,11 +72,6 @@ class VehicleParams:
             (2 * self.max_thrust_per_uav > self.mass * self.g,
              "two UAVs at max_thrust_per_uav cannot lift mass*g"),
         ]
-        scalars = (self.mass, self.g, *self.inertia, *(v for s in self.attachments for v in s), self.quad_mass,
-                   self.payload_radius, self.arm_length, self.thrust_coefficient, self.drag_coefficient,
-                   self.max_thrust_per_uav)
-        if not all(math.isfinite(v) for v in scalars):
-            raise ValueError("VehicleParams: all values must be finite")
         for ok, reason in checks:
             if not ok:
                 raise ValueError(f"VehicleParams: {reason}")
@@ -99,6 +101,21 @@ class VehicleParams:
     def beam_length(self) -> float:
         """L_p: distance between the two attachment points (m)."""
         return float(np.linalg.norm(np.subtract(*self.attachments)))
+
+
+def _finite_number(name: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise ValueError(f"VehicleParams: {name} must be a finite number, got {value!r}")
+
+
+def _sized(name: str, value, size: int, what: str) -> list:
+    try:
+        items = list(value)
+    except TypeError:
+        items = None
+    if isinstance(value, str) or items is None or len(items) != size:
+        raise ValueError(f"VehicleParams: {name} must be {what}, got {value!r}")
+    return items
 
 
 def payload_inertia(params: VehicleParams) -> np.ndarray:
@@ -221,6 +238,25 @@ def body_wrench(generalized: np.ndarray, xi: np.ndarray) -> np.ndarray:
     return np.concatenate([generalized[:3], np.linalg.solve(euler_rate_matrix(xi).T, generalized[3:])])
 
 
+# ZXY Euler angles are singular at |phi| = 90 deg (det Theta = cos phi): the Euler rates Theta^-1 omega and the body
+# torque Theta^-T M_gen grow like 1/cos(phi) (the EKF's J^-1 like 1/cos(phi)^2), and at cos(phi) = 0 they do not
+# exist. Below this |cos(phi)| (|phi| > 84.26 deg; the closed loop counts 1.2 rad = 69 deg as diverged) measurement
+# noise would be amplified more than 10x into the estimate, so such attitudes are refused rather than estimated.
+SINGULAR_COS_PHI = 0.1
+
+
+class SingularAttitudeError(ValueError):
+    """The attitude is too close to the ZXY singularity for Euler rates (|cos(phi)| < SINGULAR_COS_PHI)."""
+
+
+def check_attitude(phi: float) -> None:
+    """Raise SingularAttitudeError if the roll phi (rad) is within the singular band |cos(phi)| < SINGULAR_COS_PHI."""
+    if not abs(math.cos(phi)) >= SINGULAR_COS_PHI:  # also refuses a nan phi
+        raise SingularAttitudeError(f"roll {math.degrees(phi):.2f} deg is within "
+                                    f"{math.degrees(math.acos(SINGULAR_COS_PHI)):.2f}..90 deg of the ZXY "
+                                    "singularity (det Theta = cos phi): no Euler rates there")
+
+
 def body_rates_to_euler_rates(xi: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """xi_dot = Theta^-1 omega_body (closed form; det Theta = cos(phi), singular at phi = +-90 deg)."""
     sf, cf = math.sin(xi[0]), math.cos(xi[0])
@@ -297,8 +333,10 @@ def euler_from_quaternion(q) -> np.ndarray:
 
 def eta_from_pose_twist(position, quaternion, linear_body, angular_body) -> tuple[np.ndarray, np.ndarray]:
     """(eta, eta_dot) from a world pose (m, unit quaternion [w, x, y, z] body->world) and a body-frame twist
-    (m/s, rad/s): v_world = R v_body, xi_dot = Theta^-1 omega_body."""
+    (m/s, rad/s): v_world = R v_body, xi_dot = Theta^-1 omega_body. Raises SingularAttitudeError near phi = +-90 deg
+    (see check_attitude)."""
     xi = euler_from_quaternion(quaternion)
+    check_attitude(xi[0])
     v_world = rotation_from_quaternion(np.asarray(quaternion, dtype=float)) @ np.asarray(linear_body, dtype=float)
     eta = np.concatenate([np.asarray(position, dtype=float), xi])
     return eta, np.concatenate([v_world, body_rates_to_euler_rates(xi, angular_body)])

@@ -2,12 +2,24 @@
 
 A scenario is a table of keyframes (t [s], f_x, f_y, f_z [N, world ENU], m_z [N m, about world z]),
 linearly interpolated: a level is two keyframes with the same values, a push onset is a short ramp.
+Built in: ``SCENARIOS``; from a YAML file: :func:`load_scenario`, in this shape::
+
+    name: side_push                  # optional (default: the file name without extension)
+    keyframes:                       # required: [t, f_x, f_y, f_z, m_z]; t from 0 s, increasing
+      - [0.0, 0.0, 0.0, 0.0, 0.0]
+      - [1.0, 2.0, 0.0, 0.0, 0.0]
+      - [5.0, 2.0, 0.0, 0.0, 0.0]
+    phases:                          # optional: [t_start, t_end, label], shaded in the figures
+      - [1.0, 5.0, side push]
 """
 
 from __future__ import annotations
 
 import bisect
+import math
+import numbers
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -85,9 +97,23 @@ class Scenario:
     def __post_init__(self) -> None:
         table = np.asarray(self.keyframes, dtype=float)
         if table.ndim != 2 or table.shape[1] != 5 or len(table) < 2:
-            raise ValueError(f"scenario {self.name!r}: keyframes must be rows (t, fx, fy, fz, mz), at least two")
-        if not np.all(np.isfinite(table)) or np.any(np.diff(table[:, 0]) <= 0) or table[0, 0] != 0:
-            raise ValueError(f"scenario {self.name!r}: keyframe times must start at 0 and increase; values finite")
+            raise ValueError(f"scenario {self.name!r}: field 'keyframes': expected at least two rows "
+                             f"{KEYFRAME_ROW}, got an array of shape {table.shape}")
+        times = table[:, 0].tolist()
+        for i, row in enumerate(table.tolist()):
+            if not all(math.isfinite(v) for v in row):
+                what = "values must be finite"
+            elif i == 0 and row[0] != 0:
+                what = "the first keyframe must be at t = 0 s"
+            elif i and row[0] <= times[i - 1]:
+                what = f"t = {row[0]:g} s is not after the previous keyframe's {times[i - 1]:g} s"
+            else:
+                continue
+            raise ValueError(f"scenario {self.name!r}: field 'keyframes[{i}]': {what}, got {row}")
+        for i, (start, end, _label) in enumerate(self.phases):
+            if not start < end:
+                raise ValueError(f"scenario {self.name!r}: field 'phases[{i}]': need t_start < t_end, "
+                                 f"got {start}, {end}")
         object.__setattr__(self, "_table", table)
         object.__setattr__(self, "_times", table[:, 0].tolist())
         object.__setattr__(self, "_rows", table[:, 1:].tolist())
@@ -127,6 +153,60 @@ def get_scenario(name: str) -> Scenario:
         return SCENARIOS[name]
     except KeyError:
         raise ValueError(f"unknown scenario {name!r}; available: {', '.join(SCENARIOS)}") from None
+
+
+KEYFRAME_ROW = "[t (s), f_x, f_y, f_z (N, world), m_z (N m, world z)]"
+_FIELDS = {"name": "a string (optional)", "keyframes": f"rows {KEYFRAME_ROW}",
+           "phases": "rows [t_start (s), t_end (s), label] (optional)"}
+
+
+def _numbers(field: str, row, size: int, expected: str) -> tuple[float, ...]:
+    if not (isinstance(row, list) and len(row) == size
+            and all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in row)):
+        raise ValueError(f"field {field!r}: expected {size} numbers {expected}, got {row!r}")
+    return tuple(float(v) for v in row)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """The scenario in the YAML file ``path`` (shape: the module docstring). Raises ValueError naming the
+    file, the field (e.g. ``keyframes[3]``) and what was expected."""
+    import yaml  # PyYAML only when a file is loaded: the built-in scenarios need no parser
+
+    path = Path(path)
+    try:
+        try:
+            data = yaml.safe_load(path.read_text())
+        except OSError as err:
+            raise ValueError(f"cannot read it ({err.strerror})") from None
+        except yaml.YAMLError as err:
+            mark = getattr(err, "problem_mark", None)
+            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+            raise ValueError(f"not valid YAML{where}: {getattr(err, 'problem', None) or err}") from None
+        if not isinstance(data, dict):
+            got = "an empty file" if data is None else f"a {type(data).__name__}"
+            raise ValueError(f"expected a mapping with the fields {', '.join(_FIELDS)}, got {got}")
+        unknown = sorted(str(k) for k in data if k not in _FIELDS)
+        if unknown:
+            raise ValueError(f"unknown field(s) {unknown}; expected: "
+                             + "; ".join(f"{k}: {v}" for k, v in _FIELDS.items()))
+        if "keyframes" not in data:
+            raise ValueError(f"missing field 'keyframes': expected {_FIELDS['keyframes']}")
+        name = data.get("name", path.stem)
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"field 'name': expected a non-empty string, got {name!r}")
+        rows, phases = data["keyframes"], data.get("phases", [])
+        for field, value in (("keyframes", rows), ("phases", phases)):
+            if not isinstance(value, list):
+                raise ValueError(f"field {field!r}: expected a list of {_FIELDS[field]}, got {value!r}")
+        keyframes = tuple(_numbers(f"keyframes[{i}]", row, 5, KEYFRAME_ROW) for i, row in enumerate(rows))
+        spans = []
+        for i, row in enumerate(phases):
+            if not (isinstance(row, list) and len(row) == 3 and isinstance(row[2], str)):
+                raise ValueError(f"field 'phases[{i}]': expected [t_start (s), t_end (s), label], got {row!r}")
+            spans.append((*_numbers(f"phases[{i}]", row[:2], 2, "[t_start (s), t_end (s)]"), row[2]))
+        return Scenario(name, keyframes, tuple(spans))
+    except ValueError as err:
+        raise ValueError(f"scenario file {str(path)!r}: {err}") from None
 
 
 @dataclass(frozen=True)

@@ -5,13 +5,19 @@ Per control step k (t_k = k dt): measure (noisy) eta_k, eta_dot_k; every estimat
 input applied over (t_{k-1}, t_k]; the driving estimate moves the admittance reference; the
 controller and allocator compute per-UAV commands; the plant integrates to t_{k+1} and reports the
 input it actually produced (after rotor saturation), which is what estimators are told next step.
+
+With ``faults`` (a :class:`~agno_msgs_free_pkg.faults.FaultConfig`) the estimators do not get the samples
+directly but through lossy odometry and control links, each reacting as its ROS node would
+(:class:`~agno_msgs_free_pkg.faults.EstimatorLinks`); estimates[name][k] is then the estimate that node has
+published by t_k (held when none arrived), and the admittance uses the driver's held estimate. The plant,
+controller and admittance links stay perfect, so only the estimators' view is faulty.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -19,6 +25,7 @@ from .admittance import AdmittanceConfig, AdmittanceFilter
 from .allocation import ControlAllocator
 from .control import FlightController
 from .estimators import make_estimator
+from .faults import EstimatorLinks, FaultConfig
 from .metrics import world_channels
 from .model import VehicleParams
 from .plant import PlantState, RigidBodyPlant
@@ -31,7 +38,9 @@ class SimulationLog:
 
     t (s); eta/eta_dot: true state; eta_meas/eta_dot_meas: what estimators saw; u: [T, tau] applied over
     (t_{k-1}, t_k]; reference: eta_r; truth: [f world, M body]; truth_world/estimates_world[name]:
-    [f_x, f_y, f_z, m_z world]; estimates[name]: [f world, M body]; us_per_step[name]: mean update cost.
+    [f_x, f_y, f_z, m_z world]; estimates[name]: [f world, M body]; us_per_step[name]: mean update cost;
+    link_stats[name]: with faults, the node model's counts (faults.NodeModel.stats: samples, withheld,
+    re-initializations, exact/stale pairs, longest gap in s between published estimates), else empty.
     """
 
     scenario: str
@@ -49,6 +58,7 @@ class SimulationLog:
     estimates_world: dict[str, np.ndarray]
     us_per_step: dict[str, float]
     phases: tuple[tuple[float, float, str], ...] = ()
+    link_stats: dict[str, dict[str, float]] = field(default_factory=dict)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Flat name -> array mapping (for NPZ/CSV)."""
@@ -89,8 +99,12 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
                     params: VehicleParams = VehicleParams(), dt: float = 0.01,
                     admittance: AdmittanceConfig = AdmittanceConfig(),
                     estimator_options: dict[str, dict] | None = None,
-                    progress: Callable[[float], None] | None = None) -> SimulationLog:
-    """Run ``scenario`` in closed loop; see the module docstring. rng is required when noise is given."""
+                    progress: Callable[[float], None] | None = None,
+                    faults: FaultConfig | None = None, fault_rng: np.random.Generator | None = None) -> SimulationLog:
+    """Run ``scenario`` in closed loop; see the module docstring. rng is required when noise is given,
+    fault_rng (its own stream, so faults leave the noise draws unchanged) when faults are."""
+    if faults is not None and fault_rng is None:
+        raise ValueError("run_closed_loop: faults need a fault_rng (numpy.random.Generator)")
     names = list(dict.fromkeys([driver, *estimators]))
     loop = MeasuredPlant(scenario, params, noise, rng)
     plant = loop.plant
@@ -106,14 +120,20 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
     est = {name: np.zeros((steps, 6)) for name in names}
     cost = dict.fromkeys(names, 0.0)
     u = np.array([params.mass * params.g, 0.0, 0.0, 0.0])
+    links = None if faults is None else EstimatorLinks(faults, fault_rng, bank, u, dt)
     for k in range(steps):
         t = k * dt
         eta, eta_dot, eta_m, eta_dot_m = loop.measure()
         truth = plant.true_wrench(scenario.wrench)
-        for name, estimator in bank.items():
-            start = time.perf_counter()
-            est[name][k] = estimator.update(t, eta_m, eta_dot_m, u)
-            cost[name] += time.perf_counter() - start
+        if links is None:
+            for name, estimator in bank.items():
+                start = time.perf_counter()
+                est[name][k] = estimator.update(t, eta_m, eta_dot_m, u)
+                cost[name] += time.perf_counter() - start
+        else:
+            links.send_odometry(t, eta_m, eta_dot_m)
+            for name, node in links.nodes.items():
+                est[name][k] = node.estimate
         ref = filt.update(t, world_channels(est[driver][k], eta_m[3:]))
         u_q = allocator.allocate_within(controller.update(t, eta_m, eta_dot_m, ref))
         for key, value in (("eta", eta), ("eta_dot", eta_dot), ("eta_meas", eta_m), ("eta_dot_meas", eta_dot_m),
@@ -121,13 +141,18 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
                            ("truth_world", world_channels(truth, eta[3:]))):
             cols[key][k] = value
         u = loop.step(u_q, dt)
+        if links is not None:
+            links.send_control(t, u)
         if progress is not None:
             progress((k + 1) / steps)
     if not np.all(np.isfinite(cols["eta"])) or np.max(np.abs(cols["eta"][:, 3:5])) > 1.2:
         raise RuntimeError(f"closed loop diverged on {scenario.name!r} (driver {driver!r})")
+    if links is not None:
+        cost = {name: node.seconds for name, node in links.nodes.items()}
     # World-frame estimates use the measured attitude: that is all an estimator (or a ROS node) knows.
     world = {name: np.array([world_channels(e, x) for e, x in zip(est[name], cols["eta_meas"][:, 3:])])
              for name in names}
     return SimulationLog(scenario.name, driver, np.arange(steps) * dt, estimates=est, estimates_world=world,
                          us_per_step={name: 1e6 * c / steps for name, c in cost.items()},
-                         phases=scenario.phases, **cols)
+                         phases=scenario.phases, **cols,
+                         link_stats={} if links is None else {n: node.stats() for n, node in links.nodes.items()})

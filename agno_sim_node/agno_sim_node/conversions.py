@@ -17,15 +17,26 @@ Conventions
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import importlib
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
-from agno_estimator.conversions import odometry_from_state, stamp_from_ns
+from agno_estimator.conversions import (
+    control_to_input,
+    odometry_from_state,
+    odometry_to_state,
+    stamp_from_ns,
+    stamp_to_ns,
+)
+from agno_msgs_free_pkg.evaluation import RecordedRun, inputs_applied
 from agno_msgs_free_pkg.model import euler_rate_matrix
 from agno_msgs_free_pkg.scenarios import MeasurementNoise
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 
 WORLD_FRAME = "world"
@@ -104,3 +115,86 @@ def diagnostic_array(stamp_ns: int, name: str, hardware_id: str, level: bytes, m
     msg = DiagnosticArray(status=[status])
     msg.header.stamp = stamp_from_ns(stamp_ns)
     return msg
+
+
+# --------------------------------------------------------------------------- bags (agno-bag)
+
+_NS = 1_000_000_000
+_TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+def message_class(msgtype: str) -> type:
+    """The rclpy message class of a ROS 2 type name like ``nav_msgs/msg/Odometry``; ValueError if not installed."""
+    parts = msgtype.split("/")
+    if len(parts) != 3 or parts[1] != "msg" or not all(parts):
+        raise ValueError(f"message type must look like pkg/msg/Name, got {msgtype!r}")
+    try:
+        return getattr(importlib.import_module(f"{parts[0]}.msg"), parts[2])
+    except (ImportError, AttributeError):
+        raise ValueError(f"message type {msgtype!r} is not installed") from None
+
+
+def _bag_time(duration) -> QosTime:
+    sec, nsec = divmod(duration.nanoseconds, _NS)
+    return QosTime(sec, nsec)
+
+
+def qos_to_bag(qos: QoSProfile) -> Qos:
+    """rclpy QoSProfile (as the graph reports a publisher's) -> rosbags Qos (metadata offered_qos_profiles);
+    the policy enums have the same values in both."""
+    return Qos(QosHistory(int(qos.history)), qos.depth, QosReliability(int(qos.reliability)),
+               QosDurability(int(qos.durability)), _bag_time(qos.deadline), _bag_time(qos.lifespan),
+               QosLiveliness(int(qos.liveliness)), _bag_time(qos.liveliness_lease_duration),
+               qos.avoid_ros_namespace_conventions)
+
+
+def qos_from_bag(offered: Sequence[Qos], depth: int) -> QoSProfile:
+    """The QoS to replay a recorded topic with: reliable / transient-local only if every recorded publisher
+    offered it (so every subscriber that matched a recorded publisher matches the player), keep-last ``depth``."""
+    reliable = bool(offered) and all(q.reliability == QosReliability.RELIABLE for q in offered)
+    latched = bool(offered) and all(q.durability == QosDurability.TRANSIENT_LOCAL for q in offered)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+def recorded_run(odometry: Iterable[bytes], controls: Iterable[bytes], truth: Iterable[bytes] | None,
+                 hover: Sequence[float], name: str = "bag") -> RecordedRun:
+    """A core RecordedRun from serialized (CDR) nav_msgs/Odometry, control and truth geometry_msgs/WrenchStamped
+    messages (the estimator node's conversions; u[k] = the control in force over (t_{k-1}, t_k], see
+    evaluation.inputs_applied). Repeated stamps (lockstep re-sends) count once; truth must be in frame world.
+
+    Deserialized by rosbags (4x faster here than rclpy's message classes); its messages have the rclpy field
+    names, so the estimator node's conversions read them unchanged."""
+    deserialize = _TYPESTORE.deserialize_cdr
+    states: dict[int, tuple] = {}
+    for data in odometry:
+        msg = deserialize(data, "nav_msgs/msg/Odometry")
+        states.setdefault(stamp_to_ns(msg.header.stamp), odometry_to_state(msg))
+    if not states:
+        raise ValueError(f"{name}: no odometry messages")
+    stamps = sorted(states)
+    t = np.array([states[s][0] for s in stamps])
+    inputs: dict[int, np.ndarray] = {}
+    for data in controls:
+        msg = deserialize(data, "geometry_msgs/msg/WrenchStamped")
+        inputs.setdefault(stamp_to_ns(msg.header.stamp), control_to_input(msg))
+    keys = sorted(inputs)
+    u = inputs_applied(np.array(stamps, dtype=np.int64), np.array(keys, dtype=np.int64),
+                       np.array([inputs[k] for k in keys]), hover)
+    truth_world = None
+    if truth is not None:
+        channels: dict[int, list[float]] = {}
+        for data in truth:
+            msg = deserialize(data, "geometry_msgs/msg/WrenchStamped")
+            if msg.header.frame_id != WORLD_FRAME:
+                raise ValueError(f"{name}: truth must be in frame {WORLD_FRAME!r}, got {msg.header.frame_id!r}")
+            f, m = msg.wrench.force, msg.wrench.torque
+            channels.setdefault(stamp_to_ns(msg.header.stamp), [f.x, f.y, f.z, m.z])
+        missing = [s for s in stamps if s not in channels]
+        if missing:
+            raise ValueError(f"{name}: {len(missing)} odometry stamps have no truth sample (first at "
+                             f"{missing[0] / _NS:.9f} s)")
+        truth_world = np.array([channels[s] for s in stamps])
+    return RecordedRun(t, np.array([states[s][1] for s in stamps]), np.array([states[s][2] for s in stamps]), u,
+                       truth_world, name)

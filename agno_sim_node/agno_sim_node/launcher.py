@@ -2,6 +2,7 @@
 
     agno-launch [--scenario paper70] [--no-noise] [--seed 0] [--real-time [--real-time-factor 1]]
                 [--duration S] [--namespace /agno] [--estimators agno,ekf,...] [--driver agno] [--out DIR]
+                [--record BAG [--record-storage mcap|sqlite3]]
 
 Processes: plant_sim (agno_sim_node), one estimator per name (agno_estimator; node "<name>_estimator",
 publishing wrench/<name>), admittance (its wrench_estimate remapped to wrench/<driver>) and controller
@@ -14,6 +15,11 @@ grace period). Ctrl-C / SIGTERM to the launcher does the same. Exit status: 0 if
 A monitor node inside the launcher subscribes wrench/truth and every wrench/<name>, pairs them by stamp,
 prints the RMSE table (f_x, f_y, f_z world N; m_z about world z N m) and with --out writes metrics.json in
 the schema of ``agno-sim``; us_per_step is the estimator node's mean update cost from /diagnostics.
+With --record, a BagRecorder (agno_sim_node.recorder, the node of ``agno-bag record``) beside the monitor records
+every topic of the loop (odom, control, wrench/truth, each wrench/<name>, reference, uavJ/command, /clock,
+/diagnostics) to BAG; the simulator starts only once it is subscribed, and the bag is closed after every node has
+stopped, so it holds every message of the run. In the launcher's process, not its own: one DDS participant
+fewer (participant discovery on these machines gets less reliable with every participant).
 DDS discovery stays on this machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
 """
 
@@ -82,11 +88,26 @@ def _ros_args(node: str, namespace: str, params: list[Path], overrides: dict, re
     return args
 
 
+def recorded_topics(namespace: str, estimators: list[str]) -> list[str]:
+    """The recorder's typed topic list for a run (typed: subscribed before the publishers exist)."""
+    ns = namespace.rstrip("/")
+    wrench, odom = "geometry_msgs/msg/WrenchStamped", "nav_msgs/msg/Odometry"
+    topics = [f"{ns}/odom:{odom}", f"{ns}/control:{wrench}", f"{ns}/wrench/truth:{wrench}",
+              *[f"{ns}/wrench/{name}:{wrench}" for name in estimators],
+              f"{ns}/reference:trajectory_msgs/msg/MultiDOFJointTrajectory",
+              f"{ns}/uav1/command:{wrench}", f"{ns}/uav2/command:{wrench}",
+              "/clock:rosgraph_msgs/msg/Clock", "/diagnostics:diagnostic_msgs/msg/DiagnosticArray"]
+    return topics
+
+
 def plan(args: argparse.Namespace) -> list[Child]:
     """The processes to start, in start order (the simulator last, so subscribers are up first)."""
     bindir = Path(sys.executable).parent
     sim_overrides = {"scenario": args.scenario, "noise": args.noise, "seed": args.seed, "lockstep": args.lockstep,
-                     "real_time_factor": args.real_time_factor, "truth_subscribers": 1}  # our monitor
+                     "real_time_factor": args.real_time_factor, "truth_subscribers": 1,  # our monitor
+                     # every odometry reader: a non-driver estimator or the recorder missing step 0 would
+                     # start from step 1 (DDS discovery of the simulator can lag here)
+                     "odom_subscribers": len(args.estimators) + 1 + (args.record is not None)}
     if args.duration is not None:
         sim_overrides["duration"] = float(args.duration)
     # Lockstep waits for exact pairs (a wall-time hiccup must not make one stale); real time must not wait.
@@ -188,11 +209,12 @@ class Monitor:
     def spin_once(self, timeout: float) -> None:
         self.executor.spin_once(timeout_sec=timeout)
 
-    def graph_ready(self, namespace: str, estimators: list[str]) -> bool:
-        """Every link of the loop is visible: odometry readers, estimate, reference and command writers."""
+    def graph_ready(self, namespace: str, estimators: list[str], recorder: bool = False) -> bool:
+        """Every link of the loop is visible: odometry readers (the controller, the estimators, the recorder),
+        estimate, reference and command writers."""
         ns = namespace.rstrip("/")
         node = self.node
-        return (node.count_subscribers(f"{ns}/odom") >= len(estimators) + 1
+        return (node.count_subscribers(f"{ns}/odom") >= len(estimators) + 1 + recorder
                 and all(node.count_publishers(f"{ns}/wrench/{name}") >= 1 for name in estimators)
                 and node.count_subscribers(f"{ns}/control") >= len(estimators)
                 and node.count_publishers(f"{ns}/reference") >= 1
@@ -247,6 +269,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--estimators", default="agno,ekf", help="comma-separated estimator names")
     parser.add_argument("--driver", default="agno", help="estimator that drives the admittance loop")
     parser.add_argument("--out", type=Path, default=None, help="write metrics.json here")
+    parser.add_argument("--record", type=Path, default=None, help="record the run to this new bag directory")
+    parser.add_argument("--record-storage", choices=("mcap", "sqlite3"), default="mcap")
     parser.add_argument("--executor", choices=("single", "events"), default="single",
                         help="rclpy executor of every node: events = the experimental EventsExecutor (faster)")
     args = parser.parse_args(argv)
@@ -256,6 +280,8 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"unknown estimator(s) {unknown}; available: {', '.join(available_estimators())}")
     if args.duration is not None and args.duration <= 0:
         parser.error("--duration must be > 0 s")
+    if args.record is not None and args.record.exists():
+        parser.error(f"--record {args.record}: exists already (a bag is never overwritten)")
     return args
 
 
@@ -271,6 +297,13 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: interrupted.set())
     monitor = Monitor(args.namespace, args.estimators)
+    recorder = None
+    if args.record is not None:
+        from .recorder import BagRecorder
+
+        recorder = BagRecorder(args.record, recorded_topics(args.namespace, args.estimators),
+                               storage=args.record_storage, context=monitor.context)
+        monitor.executor.add_node(recorder)
     started = time.monotonic()
     *nodes, sim = children
     try:
@@ -278,7 +311,8 @@ def main(argv: list[str] | None = None) -> int:
             start(child, env)
         # Start the simulator once the loop is connected (as the monitor sees the graph) and every pair of
         # endpoints had SETTLE_S to match, so the first samples are answered exactly.
-        if monitor.wait(lambda: monitor.graph_ready(args.namespace, args.estimators), nodes, interrupted):
+        recording = recorder is not None
+        if monitor.wait(lambda: monitor.graph_ready(args.namespace, args.estimators, recording), nodes, interrupted):
             settle = time.monotonic() + SETTLE_S
             monitor.wait(lambda: time.monotonic() > settle, nodes, interrupted)
         if not interrupted.is_set():
@@ -294,6 +328,12 @@ def main(argv: list[str] | None = None) -> int:
                 last_count, last_change = count, time.monotonic()
     finally:
         stop(children)
+        if recorder is not None:  # after the nodes: it takes what they sent last, then closes the bag
+            written = recorder.close(monitor.executor)
+            print(f"agno-launch: recorded {sum(written.values())} messages to {args.record} ("
+                  + ", ".join(f"{t} {n}" for t, n in sorted(written.items()))
+                  + f"); DDS-reported lost: {sum(recorder.lost.values())}; "
+                  f"failed writes: {sum(recorder.write_errors.values())}")
     wall = time.monotonic() - started
     # Abnormal: any node other than the simulator that ended on its own, the simulator ending non-zero,
     # or a node that crashed while being stopped.

@@ -48,12 +48,15 @@ and a reliable writer also serves the best-effort ClockQoS subscribers of use_si
 
 from __future__ import annotations
 
+import functools
 import sys
+from collections.abc import Callable
 
 import numpy as np
 from agno_estimator.conversions import control_to_input, stamp_to_ns
 from agno_estimator.parameters import ParameterSpec, ParameterTable
 from agno_estimator.runtime import run
+from agno_msgs_free_pkg.scenarios import Scenario, load_scenario
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
@@ -84,6 +87,8 @@ WAIT_WARN = 2.0  # s wall of waiting in lockstep before diagnostics say WARN
 SPECS = (
     ParameterSpec("scenario", "paper70", "human-push scenario of agno_msgs_free_pkg.scenarios (paper70, hover)",
                   read_only=True),
+    ParameterSpec("scenario_file", "", "YAML keyframe table of a human-push scenario "
+                  "(agno_msgs_free_pkg.scenarios.load_scenario); when set it replaces `scenario`", read_only=True),
     ParameterSpec("noise", True, "motion-capture noise on odom (ERRATA model: 3 mm, 3 mrad, 0.02 m/s, "
                   "0.01 rad/s), drawn as agno-sim does; false publishes the true state"),
     ParameterSpec("seed", 0, "noise seed (numpy default_rng), as agno-sim --seed", range=(0, 2 ** 31 - 1),
@@ -102,10 +107,18 @@ SPECS = (
     ParameterSpec("truth_subscribers", 0, "lockstep: hold the first step until wrench/truth has this many "
                   "matched subscriptions (a scoring monitor must not miss the start)", range=(0, 1000),
                   read_only=True),
+    ParameterSpec("odom_subscribers", 0, "lockstep: hold the first step until odom has this many matched "
+                  "subscriptions (estimators outside the lockstep chain, a recorder, must not miss the start)",
+                  range=(0, 1000), read_only=True),
 )
 
 
-def build_config(values: dict) -> SimConfig:
+def build_config(values: dict, load: Callable[[str], Scenario] = load_scenario) -> SimConfig:
+    """Parameter values -> SimConfig; a non-empty scenario_file replaces scenario by ``load(scenario_file)``."""
+    values = dict(values)
+    path = values.pop("scenario_file")
+    if path:
+        values["scenario"] = load(path)
     return SimConfig(**values)
 
 
@@ -147,7 +160,9 @@ class PlantSimNode(Node):
                                                 event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
 
-        self.parameters = ParameterTable(self, SPECS, build_config, self._apply)
+        # scenario_file is read-only: read the file once; live changes of other parameters reuse it.
+        load = functools.lru_cache(maxsize=1)(load_scenario)
+        self.parameters = ParameterTable(self, SPECS, lambda values: build_config(values, load), self._apply)
         self.lockstep = self.runner.config.lockstep
         for j in UAVS:
             self.create_subscription(WrenchStamped, f"uav{j}/command",
@@ -157,8 +172,9 @@ class PlantSimNode(Node):
         self._publish_sample()
         cfg = self.runner.config
         self.get_logger().info(
-            f"scenario {cfg.scenario} ({cfg.end_time:g} s), noise {'on' if cfg.noise else 'off'}, seed {cfg.seed}, "
-            f"{cfg.rate:g} Hz, {'lockstep' if cfg.lockstep else f'real time x{cfg.real_time_factor:g}'}")
+            f"scenario {cfg.base_scenario.name} ({cfg.end_time:g} s), noise {'on' if cfg.noise else 'off'}, "
+            f"seed {cfg.seed}, {cfg.rate:g} Hz, "
+            f"{'lockstep' if cfg.lockstep else f'real time x{cfg.real_time_factor:g}'}")
 
     def _apply(self, config: SimConfig) -> None:
         if self.runner is None:
@@ -260,7 +276,9 @@ class PlantSimNode(Node):
             self._held[j], self._held_stamp[j] = command, stamp
         self._pending[j] = command
         if self.lockstep and all(self._pending[i] is not None for i in UAVS):
-            if self.runner.k == 0 and self._pub_truth.get_subscription_count() < self.runner.config.truth_subscribers:
+            config = self.runner.config
+            if self.runner.k == 0 and (self._pub_truth.get_subscription_count() < config.truth_subscribers
+                                       or self._pub_odom.get_subscription_count() < config.odom_subscribers):
                 return  # re-sends continue; the controller's re-sent answers retry this
             self._advance(np.concatenate([self._pending[i] for i in UAVS]))
 

@@ -35,9 +35,11 @@ SATURATION_TOLERANCE = 1e-9
 
 @dataclass(frozen=True)
 class SimConfig:
-    """The node's parameters (see plant_sim.SPECS for units and meaning); validated with the core."""
+    """The node's parameters (see plant_sim.SPECS for units and meaning); validated with the core.
 
-    scenario: str = "paper70"
+    scenario: a registered name (scenarios.SCENARIOS) or a Scenario, e.g. one from scenarios.load_scenario."""
+
+    scenario: str | Scenario = "paper70"
     noise: bool = True
     seed: int = 0
     rate: float = 100.0
@@ -47,24 +49,27 @@ class SimConfig:
     substeps: int = 2
     republish_period: float = 0.5
     truth_subscribers: int = 0
+    odom_subscribers: int = 0
     noise_model: MeasurementNoise = field(default_factory=MeasurementNoise)
 
     def __post_init__(self) -> None:
-        for name, kind in (("scenario", str), ("noise", bool), ("lockstep", bool)):
+        for name, kind in (("noise", bool), ("lockstep", bool)):
             if not isinstance(getattr(self, name), kind):
                 raise TypeError(f"{name} must be a {kind.__name__}, got {getattr(self, name)!r}")
-        for name in ("seed", "substeps", "truth_subscribers"):
+        if not isinstance(self.scenario, str | Scenario):
+            raise TypeError(f"scenario must be a str (a registered name) or a Scenario, got {self.scenario!r}")
+        for name in ("seed", "substeps", "truth_subscribers", "odom_subscribers"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool):
                 raise TypeError(f"{name} must be an integer, got {value!r}")
-        base = get_scenario(self.scenario)  # raises ValueError for unknown names
+        base = self.base_scenario  # raises ValueError for unknown names
         if not (math.isfinite(self.rate) and self.rate > 0):
             raise ValueError(f"rate must be finite and > 0 Hz, got {self.rate}")
         if not (math.isfinite(self.real_time_factor) and self.real_time_factor > 0):
             raise ValueError(f"real_time_factor must be finite and > 0, got {self.real_time_factor}")
         if not (math.isfinite(self.duration) and 0 <= self.duration <= base.duration):
             raise ValueError(f"duration must be in [0, {base.duration:g}] s (0 = the scenario's "
-                             f"{base.duration:g} s) for scenario {self.scenario!r}, got {self.duration}")
+                             f"{base.duration:g} s) for scenario {base.name!r}, got {self.duration}")
         if not (math.isfinite(self.republish_period) and self.republish_period >= 0):
             raise ValueError(f"republish_period must be finite and >= 0 s (0 = never), got {self.republish_period}")
         if self.seed < 0:
@@ -76,12 +81,17 @@ class SimConfig:
         return 1.0 / self.rate
 
     @property
+    def base_scenario(self) -> Scenario:
+        """The scenario before any duration cut."""
+        return self.scenario if isinstance(self.scenario, Scenario) else get_scenario(self.scenario)
+
+    @property
     def end_time(self) -> float:
         """Simulated duration (s)."""
-        return self.duration if self.duration > 0 else get_scenario(self.scenario).duration
+        return self.duration if self.duration > 0 else self.base_scenario.duration
 
     def scenario_model(self) -> Scenario:
-        base = get_scenario(self.scenario)
+        base = self.base_scenario
         return base.shortened(self.duration) if self.duration > 0 else base
 
 

@@ -3,6 +3,7 @@
 /**:
   ros__parameters:
     scenario: paper70        # read-only: paper70 | hover
+    scenario_file: ""        # read-only: YAML keyframe table (scenarios.load_scenario); set: replaces scenario
     noise: true              # motion-capture noise on odom (false: the true state)
     seed: 0                  # read-only: numpy default_rng seed, as agno-sim --seed
     rate: 100.0              # Hz; 1 / t_s of Table I
@@ -12,3 +13,4 @@
     substeps: 2              # RK4 substeps per step
     republish_period: 0.5    # s wall; lockstep re-send of the unanswered odom (0 = never)
     truth_subscribers: 0     # lockstep: hold the first step until wrench/truth has this many subscribers
+    odom_subscribers: 0      # lockstep: hold the first step until odom has this many subscribers

@@ -7,6 +7,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from ..model import check_attitude
+
 
 @runtime_checkable
 class WrenchEstimator(Protocol):
@@ -18,7 +20,8 @@ class WrenchEstimator(Protocol):
       eta_dot: d(eta)/dt (m/s, Euler rates rad/s; not body rates).
       u: [T, tau_x, tau_y, tau_z] (N, N m, body frame) applied over (t_prev, t].
     Returns [f_ex (world, N), M_ex (body, N m)], shape (6,). The first call after construction or
-    reset() only initializes and returns the initial estimate (zeros).
+    reset() only initializes and returns the initial estimate (zeros). A refused sample (see check_sample)
+    raises ValueError and leaves the state unchanged.
     diagnostics() returns named scalars for monitoring (gain, time constant, ...).
     """
 
@@ -34,7 +37,8 @@ class WrenchEstimator(Protocol):
 def check_sample(t_prev: float | None, t: float, eta, eta_dot, u) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     """Validate one sample; returns (dt or 0.0 on the first call, eta, eta_dot, u) as float arrays.
 
-    Raises ValueError with the reason: non-finite values, wrong shapes, or time not increasing.
+    Raises ValueError with the reason: non-finite values, wrong shapes, time not increasing, or (the subclass
+    model.SingularAttitudeError) a roll within the ZXY singular band, where no estimate is computed.
     """
     eta = np.asarray(eta, dtype=float)
     eta_dot = np.asarray(eta_dot, dtype=float)
@@ -44,6 +48,7 @@ def check_sample(t_prev: float | None, t: float, eta, eta_dot, u) -> tuple[float
     # A sum is finite only if every term is (nan and inf propagate); cheaper than three isfinite calls.
     if not math.isfinite(float(t) + sum(eta.tolist()) + sum(eta_dot.tolist()) + sum(u.tolist())):
         raise ValueError("non-finite input sample")
+    check_attitude(eta[3])
     if t_prev is None:
         return 0.0, eta, eta_dot, u
     dt = float(t) - t_prev

@@ -1,0 +1,200 @@
+"""Offline evaluation of a recorded run: any registered estimator on logged samples, scored against truth.
+
+A recorded run is what an estimator node sees, one row per odometry sample k:
+
+* ``t`` (N,) s, strictly increasing (the odometry stamps);
+* ``eta`` (N, 6) [x, y, z (m, world ENU), phi, theta, psi (rad, ZXY Euler)] and ``eta_dot`` (N, 6) (world velocity,
+  Euler rates), as measured;
+* ``u`` (N, 4) [T (N, body z), tau (N m, body)]: the input applied over (t_{k-1}, t_k] (the closed loop's
+  convention, :func:`agno_msgs_free_pkg.simulation.run_closed_loop`); :func:`inputs_applied` builds it from a
+  separately stamped control stream;
+* ``truth`` (N, 4) optional [f_x, f_y, f_z (N), m_z (N m)] in the world frame (:data:`metrics.CHANNELS`).
+
+Logs from other stacks come as NPZ (arrays under these names) or CSV (one column per component, header names
+``t``, ``eta_x .. eta_psi``, ``eta_dot_x .. eta_dot_psi``, ``u_T, u_tau_x, u_tau_y, u_tau_z``,
+``truth_fx .. truth_mz``); ``columns`` renames groups, e.g. ``{"eta": "eta_meas"}`` reads ``eta_meas`` (NPZ) or
+``eta_meas_x ..`` (CSV). An ``agno-sim`` log.npz is read with
+``{"eta": "eta_meas", "eta_dot": "eta_dot_meas", "truth": "truth_world"}``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .estimators import make_estimator
+from .metrics import CHANNELS, world_channels
+from .model import VehicleParams
+
+AXES = ("x", "y", "z", "phi", "theta", "psi")
+COMPONENTS: dict[str, tuple[str, ...]] = {
+    "eta": AXES,
+    "eta_dot": AXES,
+    "u": ("T", "tau_x", "tau_y", "tau_z"),
+    "truth": CHANNELS,
+}
+"""CSV column suffixes per group (NPZ: one (N, width) array per group)."""
+
+
+@dataclass(frozen=True)
+class RecordedRun:
+    """Logged samples of one run (see the module docstring); validated on construction (ValueError naming the
+    field and the first bad row)."""
+
+    t: np.ndarray
+    eta: np.ndarray
+    eta_dot: np.ndarray
+    u: np.ndarray
+    truth: np.ndarray | None = None
+    name: str = "recorded"
+
+    def __post_init__(self) -> None:
+        n = np.shape(self.t)[0] if np.ndim(self.t) == 1 else -1
+        if n < 2:
+            raise ValueError(f"{self.name}: t must be a 1-D array of at least 2 samples, got shape {np.shape(self.t)}")
+        for field, width in (("t", None), ("eta", 6), ("eta_dot", 6), ("u", 4), ("truth", 4)):
+            value = getattr(self, field)
+            if value is None:
+                continue
+            value = np.asarray(value, dtype=float)
+            expected = (n,) if width is None else (n, width)
+            if value.shape != expected:
+                raise ValueError(f"{self.name}: {field} must have shape {expected}, got {value.shape}")
+            bad = ~np.isfinite(value).reshape(n, -1).all(axis=1)
+            if bad.any():
+                raise ValueError(f"{self.name}: {field} is not finite at row {int(np.argmax(bad))}")
+            object.__setattr__(self, field, value)
+        steps = np.diff(self.t)
+        if (steps <= 0).any():
+            row = int(np.argmax(steps <= 0)) + 1
+            raise ValueError(f"{self.name}: t must increase strictly; t[{row}] = {self.t[row]!r} after "
+                             f"{self.t[row - 1]!r}")
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+
+def inputs_applied(t: np.ndarray, control_t: np.ndarray, control_u: np.ndarray, hover: Sequence[float]) -> np.ndarray:
+    """u[k] for samples at t: the latest control stamped strictly before t_k (held over (t_{k-1}, t_k]; a control
+    stamped t_k answers sample k and acts after it), or ``hover`` before the first control. control_t must be
+    non-decreasing (s); control_u is (M, 4)."""
+    control_t = np.asarray(control_t, dtype=float)
+    control_u = np.asarray(control_u, dtype=float).reshape(-1, 4)
+    if control_t.shape != (control_u.shape[0],):
+        raise ValueError(f"inputs_applied: {control_t.shape[0]} control stamps for {control_u.shape[0]} inputs")
+    if (np.diff(control_t) < 0).any():
+        raise ValueError("inputs_applied: control stamps must be non-decreasing")
+    index = np.searchsorted(control_t, np.asarray(t, dtype=float), side="left") - 1
+    table = np.vstack([np.asarray(hover, dtype=float).reshape(1, 4), control_u])
+    return table[index + 1]
+
+
+@dataclass(frozen=True)
+class EvaluationLog:
+    """Result of :func:`evaluate`: the run's arrays plus every estimate ([f world, M body] and CHANNELS world),
+    and each estimator's mean update cost (us). Same attribute names as simulation.SimulationLog where they mean
+    the same, so cli.write_outputs writes both."""
+
+    scenario: str
+    t: np.ndarray
+    eta: np.ndarray
+    eta_dot: np.ndarray
+    u: np.ndarray
+    truth_world: np.ndarray | None
+    estimates: dict[str, np.ndarray]
+    estimates_world: dict[str, np.ndarray]
+    us_per_step: dict[str, float]
+    phases: tuple[tuple[float, float, str], ...] = ()
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {"t": self.t, "eta": self.eta, "eta_dot": self.eta_dot, "u": self.u}
+        if self.truth_world is not None:
+            out["truth_world"] = self.truth_world
+        for name, est in self.estimates.items():
+            out[f"estimate_{name}"] = est
+            out[f"estimate_world_{name}"] = self.estimates_world[name]
+        return out
+
+
+def evaluate(run: RecordedRun, estimators: Sequence[str], params: VehicleParams = VehicleParams(),
+             dt: float = 0.01, options: Mapping[str, Mapping] | None = None) -> EvaluationLog:
+    """Run each estimator over the recorded samples (open loop: the recorded inputs, in order). ``dt`` is the
+    estimators' nominal period (each update uses the measured stamp difference), ``options`` per estimator
+    (make_estimator keyword options). World channels use the recorded (measured) attitude, as the nodes do."""
+    names = list(dict.fromkeys(estimators))
+    if not names:
+        raise ValueError("evaluate: no estimators given")
+    options = options or {}
+    samples = list(zip(run.t.tolist(), run.eta, run.eta_dot, run.u))
+    estimates, world, cost = {}, {}, {}
+    for name in names:
+        estimator = make_estimator(name, params, dt, **options.get(name, {}))
+        out = np.empty((len(samples), 6))
+        start = time.perf_counter()
+        for k, (t, eta, eta_dot, u) in enumerate(samples):
+            out[k] = estimator.update(t, eta, eta_dot, u)
+        cost[name] = 1e6 * (time.perf_counter() - start) / len(samples)
+        estimates[name] = out
+        world[name] = np.array([world_channels(e, x) for e, x in zip(out, run.eta[:, 3:])])
+    return EvaluationLog(run.name, run.t, run.eta, run.eta_dot, run.u, run.truth, estimates, world, cost)
+
+
+# ---------------------------------------------------------------------------- CSV / NPZ logs
+
+def _group_names(columns: Mapping[str, str] | None) -> dict[str, str]:
+    columns = dict(columns or {})
+    unknown = sorted(set(columns) - {"t", *COMPONENTS})
+    if unknown:
+        raise ValueError(f"unknown column group(s) {unknown}; groups: t, {', '.join(COMPONENTS)}")
+    return {group: columns.get(group, group) for group in ("t", *COMPONENTS)}
+
+
+def read_log(path: Path | str, columns: Mapping[str, str] | None = None) -> RecordedRun:
+    """A RecordedRun from a .npz or .csv log (see the module docstring); errors name the file and the column."""
+    path = Path(path)
+    names = _group_names(columns)
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        with np.load(path) as data:
+            available = set(data.files)
+
+            def group(key: str, required: bool) -> np.ndarray | None:
+                name = names[key]
+                if name not in available:
+                    if required:
+                        raise ValueError(f"{path}: no array {name!r} (for {key}); arrays: {sorted(available)}")
+                    return None
+                return data[name]
+
+            values = {key: group(key, key != "truth") for key in names}
+    elif suffix == ".csv":
+        with path.open() as stream:
+            header = [h.strip() for h in stream.readline().strip().split(",")]
+        try:
+            table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        except ValueError as err:
+            raise ValueError(f"{path}: not a numeric CSV table after the header: {err}") from None
+        if table.shape[1] != len(header):
+            raise ValueError(f"{path}: {len(header)} header names but {table.shape[1]} columns")
+        index = {h: i for i, h in enumerate(header)}
+
+        def group(key: str, required: bool) -> np.ndarray | None:
+            wanted = [names[key]] if key == "t" else [f"{names[key]}_{c}" for c in COMPONENTS[key]]
+            missing = [w for w in wanted if w not in index]
+            if missing:
+                if required or len(missing) < len(wanted):
+                    raise ValueError(f"{path}: missing column(s) {missing} (for {key})")
+                return None
+            picked = table[:, [index[w] for w in wanted]]
+            return picked[:, 0] if key == "t" else picked
+
+        values = {key: group(key, key != "truth") for key in names}
+    else:
+        raise ValueError(f"{path}: unknown log format {suffix!r} (expected .npz or .csv)")
+    return RecordedRun(name=path.stem, **values)
+
