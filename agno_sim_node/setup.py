@@ -8,7 +8,7 @@ data_files = [
     ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
     ("share/" + package_name, ["package.xml"]),
 ]
-config_files = sorted(glob("config/*.yaml"))
+config_files = sorted(glob("config/*.yaml") + glob("config/*.xml"))
 if config_files:
     data_files.append(("share/" + package_name + "/config", config_files))
 data_files.append(("share/" + package_name + "/launch", sorted(glob("launch/*.launch.py"))))

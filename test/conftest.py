@@ -4,6 +4,8 @@
 * Each pytest session gets its own ROS_DOMAIN_ID so concurrent sessions on one machine never see
   each other's nodes: ``1 + pid % 101`` (1..101 keeps Fast DDS' default ports clear of the
   Linux ephemeral range), or AGNO_TEST_DOMAIN_ID when set explicitly.
+* Fast DDS uses agno's participant profile (agno_sim_node/config/fastdds_discovery.xml: more and faster
+  discovery announcements, so a participant started late is found in ~1 s, not 3 s), unless one is set.
 * Matplotlib renders off-screen.
 
 Subprocesses started by tests inherit all of this through os.environ.
@@ -25,3 +27,7 @@ def _session_domain_id() -> int:
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ["ROS_DOMAIN_ID"] = str(_session_domain_id())
 os.environ["MPLBACKEND"] = "Agg"
+if not (os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE")):
+    _profile = os.path.join(os.path.dirname(__file__), "..", "agno_sim_node", "config", "fastdds_discovery.xml")
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = os.path.abspath(
+        _profile)

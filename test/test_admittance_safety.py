@@ -129,6 +129,11 @@ def check_step(cfg: AdmittanceConfig, start, prev: Reference, ref: Reference, dt
         assert np.all(np.abs(v1[np.abs(v0) <= a_max * dt]) <= TOL)
 
 
+def implausible(cfg: AdmittanceConfig, wrench) -> bool:
+    """The hold rule, written independently of AdmittanceFilter.usable: a non-finite value or one beyond the bound."""
+    return not all(math.isfinite(w) and abs(w) <= bound for w, bound in zip(wrench, cfg.wrench_bound))
+
+
 def _limits(low, high):
     return st.lists(st.floats(low, high), min_size=4, max_size=4).map(tuple)
 
@@ -160,7 +165,7 @@ def test_core_limits_hold_for_any_estimate_stream(cfg, start, desired_pose, stre
             assert filt.reference().eta.tolist() == prev.eta.tolist()  # refused: unchanged
             continue
         ref = filt.update(t_new, wrench, desired, hold=hold)
-        check_step(cfg, start[IDX], prev, ref, t_new - t, hold or not filt.usable(wrench))
+        check_step(cfg, start[IDX], prev, ref, t_new - t, hold or implausible(cfg, wrench))
         t, prev = t_new, ref
 
 
@@ -189,17 +194,23 @@ def ros():
         yield context, executor, iter(range(10 ** 6))
 
 
-live_events = st.lists(st.one_of(
-    st.tuples(st.just("estimate"), st.sampled_from([0, -3, 1, 10, 10, 20, 500]), st.booleans(),
-              st.lists(values, min_size=4, max_size=4)),
-    st.tuples(st.just("clock"), st.sampled_from([15, 50, 150, 2000]))), min_size=5, max_size=30)
+# Mostly plausible pushes in "world" at 10-20 ms steps (so the reference moves and reaches the walls), with
+# bad values, the wrong frame, duplicates, steps back, gaps and clock jumps (stale) mixed in.
+PUSH = [45.0, -45.0, 45.0, 15.0]  # plausible, beyond every acceleration limit: drives the reference to a corner
+pushes = st.just(None) | st.lists(st.floats(-60.0, 60.0), min_size=4, max_size=4)  # None: the example's PUSH
+estimate_events = st.tuples(st.just("estimate"), st.sampled_from([0, -3, 1, 10, 10, 10, 20, 20, 500]),
+                            st.sampled_from([True, True, True, True, False]),
+                            st.one_of(pushes, pushes, pushes, st.lists(values, min_size=4, max_size=4)))
+clock_events = st.tuples(st.just("clock"), st.sampled_from([15, 50, 150, 2000]))
+live_events = st.lists(st.one_of(estimate_events, estimate_events, estimate_events, clock_events),
+                       min_size=5, max_size=40)
 
 
 @pytest.mark.ros
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                   HealthCheck.function_scoped_fixture])
-@given(live_events)
-def test_live_node_publishes_only_safe_references(ros, stream):
+@given(st.sampled_from([1.0, -1.0]), live_events)
+def test_live_node_publishes_only_safe_references(ros, direction, stream):
     context, executor, counter = ros
     namespace = f"/safety{next(counter)}"  # a fresh graph per example: nothing left over from the previous one
     node = AdmittanceNode(context=context, namespace=namespace, parameter_overrides=[
@@ -217,6 +228,7 @@ def test_live_node_publishes_only_safe_references(ros, stream):
         for event in stream:
             if event[0] == "estimate":
                 _, step, world, wrench = event
+                wrench = [direction * v for v in PUSH] if wrench is None else wrench
                 stamp_ms = max(1, stamp_ms + step)
                 msg = cv.wrench_stamped("world" if world else "base_link", cv.stamp_from_ns(stamp_ms * MS),
                                         wrench[:3], [0.0, 0.0, wrench[3]])
@@ -227,6 +239,7 @@ def test_live_node_publishes_only_safe_references(ros, stream):
                 assert spin_until(executor, lambda: node.counts["estimates"] > n, 2.0)
             else:
                 clock_ns = (max(clock_ns or 0, stamp_ms * MS) // MS + event[1]) * MS + MS // 2
+                stamp_ms = clock_ns // MS  # estimates resume at the current time (the next step may go back)
                 ticks = node.counts["stale_checks"]
                 peer.clock.publish(Clock(clock=cv.stamp_from_ns(clock_ns)))
                 assert spin_until(executor, lambda: node.get_clock().now().nanoseconds == clock_ns
@@ -247,6 +260,6 @@ def test_live_node_publishes_only_safe_references(ros, stream):
         assert prev_t is None or t > prev_t
         ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         stale = ns % MS != 0  # a clock-tick stamp: the stale timer's hold update
-        hold = stale or not AdmittanceFilter(CFG).usable(first[ns])
+        hold = stale or implausible(CFG, first[ns])
         check_step(CFG, START[IDX], prev, ref, 0.0 if prev_t is None else t - prev_t, hold)
         prev, prev_t = ref, t

@@ -20,7 +20,8 @@ every topic of the loop (odom, control, wrench/truth, each wrench/<name>, refere
 /diagnostics) to BAG; the simulator starts only once it is subscribed, and the bag is closed after every node has
 stopped, so it holds every message of the run. In the launcher's process, not its own: one DDS participant
 fewer (participant discovery on these machines gets less reliable with every participant).
-DDS discovery stays on this machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
+DDS discovery stays on this machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise; every process gets the
+Fast DDS profile config/fastdds_discovery.xml (faster participant discovery) unless a profile is already set.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ GRACE_S = 5.0  # s per stop signal before the next, stronger one
 GRAPH_TIMEOUT_S = 30.0  # s to wait for the nodes to discover each other before starting the simulator
 SETTLE_S = 2.0  # s between a connected graph and the simulator's start (endpoint matching completes)
 DRAIN_S = 3.0  # s without a new sample after which the end-of-run drain gives up
+DDS_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")  # Fast DDS 2.x, 3.x
 
 
 def config_file(package: str, name: str) -> Path:
@@ -290,6 +292,11 @@ def main(argv: list[str] | None = None) -> int:
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE=env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
+    # Faster participant discovery (see config/fastdds_discovery.xml), unless the user brings a profile.
+    if not any(env.get(var) for var in DDS_PROFILE_VARS):
+        profile = str(config_file("agno_sim_node", "fastdds_discovery.xml"))
+        env.update(dict.fromkeys(DDS_PROFILE_VARS, profile))
+        os.environ.update(dict.fromkeys(DDS_PROFILE_VARS, profile))
     env["PYTHONUNBUFFERED"] = "1"
     env["AGNO_EXECUTOR"] = args.executor
     children = plan(args)
