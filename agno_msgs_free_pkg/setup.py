@@ -21,7 +21,7 @@ setup(
     package_dir={"": "."},
     packages=find_packages(exclude=["test", "test.*"]),
     data_files=data_files,
-    install_requires=["numpy", "scipy", "matplotlib"],
+    install_requires=["numpy", "scipy", "matplotlib", "pyyaml"],
     zip_safe=True,
     maintainer="agno maintainers",
     maintainer_email="agno@example.com",

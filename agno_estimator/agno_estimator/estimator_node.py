@@ -233,10 +233,11 @@ def build_settings(values: dict[str, Any], vehicle: VehicleParams = VehicleParam
         options.update({key: values[key] for key in AGNO_SCALARS + AGNO_FLAGS})
         options["damping"] = options["damping"] or None  # 0 = off
         arrays = AGNO_ARRAYS
-    elif isinstance(preset, EkfConfig):
-        arrays = EKF_ARRAYS
     else:
-        arrays = ()
+        # Not this estimator's options, but one params file often serves every estimator node: refuse invalid
+        # AGNO gains here too instead of carrying them silently.
+        AgnoConfig(**{key: values[key] for key in AGNO_SCALARS if key != "damping"})
+        arrays = EKF_ARRAYS if isinstance(preset, EkfConfig) else ()
     for key in arrays:
         value = _array_option(key, values[key])
         if value is not None:

@@ -1,7 +1,7 @@
 """``agno-launch``: start the whole agno system, one process per node, and score it from the topics.
 
-    agno-launch [--scenario paper70] [--no-noise] [--seed 0] [--real-time [--real-time-factor 1]]
-                [--duration S] [--namespace /agno] [--estimators agno,ekf,...] [--driver agno] [--out DIR]
+    agno-launch [--scenario paper70 | --scenario-file F.yaml] [--no-noise] [--seed 0]
+                [--real-time [--real-time-factor 1]] [--duration S] [--namespace /agno] [--estimators agno,ekf,...] [--driver agno] [--out DIR]
                 [--record BAG [--record-storage mcap|sqlite3]]
 
 Processes: plant_sim (agno_sim_node), one estimator per name (agno_estimator; node "<name>_estimator",
@@ -106,12 +106,15 @@ def plan(args: argparse.Namespace) -> list[Child]:
     """The processes to start, in start order (the simulator last, so subscribers are up first)."""
     bindir = Path(sys.executable).parent
     sim_overrides = {"scenario": args.scenario, "noise": args.noise, "seed": args.seed, "lockstep": args.lockstep,
-                     "real_time_factor": args.real_time_factor, "truth_subscribers": 1,  # our monitor
+                     "real_time_factor": args.real_time_factor,
+                     "truth_subscribers": 1 + (args.record is not None),  # our monitor (and recorder)
                      # every odometry reader: a non-driver estimator or the recorder missing step 0 would
                      # start from step 1 (DDS discovery of the simulator can lag here)
                      "odom_subscribers": len(args.estimators) + 1 + (args.record is not None)}
     if args.duration is not None:
         sim_overrides["duration"] = float(args.duration)
+    if args.scenario_file is not None:
+        sim_overrides["scenario_file"] = str(args.scenario_file.resolve())
     # Lockstep waits for exact pairs (a wall-time hiccup must not make one stale); real time must not wait.
     pairing_timeout = 2.0 if args.lockstep else 0.05
     # Only the driver is in the lockstep chain; other estimators may lag and must not lose samples.
@@ -261,6 +264,8 @@ class Monitor:
 def parse(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="agno-launch", description=__doc__.split("\n\n")[0])
     parser.add_argument("--scenario", default="paper70", choices=sorted(SCENARIOS))
+    parser.add_argument("--scenario-file", type=Path, default=None,
+                        help="YAML keyframe table (agno_msgs_free_pkg.scenarios.load_scenario) instead of --scenario")
     parser.add_argument("--no-noise", dest="noise", action="store_false", help="no measurement noise")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--real-time", dest="lockstep", action="store_false",
@@ -349,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
             or (c.stopping and c.process.returncode not in (0, -signal.SIGINT, -signal.SIGTERM, -signal.SIGKILL)))]
     tables, counts = monitor.table()
     monitor.close()
-    print(f"agno-launch: {args.scenario}, {'lockstep' if args.lockstep else 'real time'}, "
+    print(f"agno-launch: {args.scenario_file or args.scenario}, {'lockstep' if args.lockstep else 'real time'}, "
           f"noise {'on' if args.noise else 'off'}, seed {args.seed}, driver {args.driver}; wall {wall:.1f} s")
     print(format_table(tables) if tables else "no estimates paired with truth")
     print("samples paired: " + ", ".join(f"{n} {c}" for n, c in counts.items()) +
