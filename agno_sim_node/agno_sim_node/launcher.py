@@ -1,7 +1,8 @@
 """``agno-launch``: start the whole agno system, one process per node, and score it from the topics.
 
     agno-launch [--scenario paper70 | --scenario-file F.yaml] [--no-noise] [--seed 0]
-                [--real-time [--real-time-factor 1]] [--duration S] [--namespace /agno] [--estimators agno,ekf,...] [--driver agno] [--out DIR]
+                [--real-time [--real-time-factor 1]] [--duration S] [--namespace /agno]
+                [--estimators agno,ekf,...] [--driver agno] [--out DIR]
                 [--record BAG [--record-storage mcap|sqlite3]]
 
 Processes: plant_sim (agno_sim_node), one estimator per name (agno_estimator; node "<name>_estimator",
