@@ -2,10 +2,12 @@
 lockstep run (replayed into a fresh estimator, looped, evaluated offline) and the recorder process under
 SIGINT and SIGKILL. Every bag is opened with rosbags and, independently, with the mcap library."""
 
+import json
 import os
 import signal
 import subprocess
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -157,8 +159,6 @@ def test_eval_on_the_bag_equals_the_offline_closed_loop(recorded, tmp_path):
     np.testing.assert_allclose(run.t, offline.t, rtol=0, atol=1e-12)
     np.testing.assert_allclose(run.u, offline.u, rtol=0, atol=1e-12)
     assert agno_bag(["eval", str(bag), "--estimators", "agno,ekf", "--out", str(tmp_path / "eval")]) == 0
-    import json
-
     table = json.loads((tmp_path / "eval" / "metrics.json").read_text())
     expected = metrics_table(offline.truth_world, offline.estimates_world, {})
     for name in ("agno", "ekf"):
@@ -231,9 +231,10 @@ def checkpointed(bag: Path) -> int:
                 -1)
 
 
-@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_recorder_process_sigint_closes_the_bag_with_every_message(tmp_path, storage):
-    bag = tmp_path / "bag"
+@contextmanager
+def recorder_and_source(bag: Path, storage: str):
+    """An `agno-bag record` process on /agno_bag_test and a publisher it has matched: yields (process, executor,
+    publisher, publish(range)); the process is killed at the end if it still runs."""
     proc = start_recorder(bag, storage)
     try:
         with ros_context() as (context, executor):
@@ -241,14 +242,28 @@ def test_recorder_process_sigint_closes_the_bag_with_every_message(tmp_path, sto
             executor.add_node(node)
             pub = node.create_publisher(String, "/agno_bag_test", 1000)  # holds the whole burst
             assert spin_until(executor, lambda: pub.get_subscription_count() == 1, timeout=30)
-            for i in range(300):
-                pub.publish(String(data=str(i)))
-            assert spin_until(executor, lambda: checkpointed(bag) >= 300, timeout=30), checkpointed(bag)
-        proc.send_signal(signal.SIGINT)
-        output = proc.communicate(timeout=30)[0]
+
+            def publish(numbers, checkpointed_at_least=None):
+                for i in numbers:
+                    pub.publish(String(data=str(i)))
+                if checkpointed_at_least is not None:
+                    assert spin_until(executor, lambda: checkpointed(bag) >= checkpointed_at_least, timeout=30), \
+                        checkpointed(bag)
+
+            yield proc, publish
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30)
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_recorder_process_sigint_closes_the_bag_with_every_message(tmp_path, storage):
+    bag = tmp_path / "bag"
+    with recorder_and_source(bag, storage) as (proc, publish):
+        publish(range(300), checkpointed_at_least=300)
+        proc.send_signal(signal.SIGINT)
+        output = proc.communicate(timeout=30)[0]
     assert proc.returncode == 0, output
     assert "300 messages on 1 topics" in output and "DDS-reported lost: 0" in output, output
     assert [deserialize_message(m, String).data for m in bag_messages(bag)["/agno_bag_test"]] == [
@@ -260,24 +275,11 @@ def test_recorder_process_sigint_closes_the_bag_with_every_message(tmp_path, sto
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_a_sigkilled_recorder_leaves_a_bag_readable_to_its_last_checkpoint(tmp_path, storage):
     bag = tmp_path / "bag"
-    proc = start_recorder(bag, storage)
-    try:
-        with ros_context() as (context, executor):
-            node = Node("bag_test_source", context=context)
-            executor.add_node(node)
-            pub = node.create_publisher(String, "/agno_bag_test", 1000)  # holds the whole burst
-            assert spin_until(executor, lambda: pub.get_subscription_count() == 1, timeout=30)
-            for i in range(200):
-                pub.publish(String(data=str(i)))
-            assert spin_until(executor, lambda: checkpointed(bag) >= 200, timeout=30), checkpointed(bag)
-            for i in range(200, 260):
-                pub.publish(String(data=str(i)))
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.stdout.close()
+    with recorder_and_source(bag, storage) as (proc, publish):
+        publish(range(200), checkpointed_at_least=200)
+        publish(range(200, 260))
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
     as_left = [deserialize_message(m, String).data for m in bag_messages(bag)["/agno_bag_test"]]
     assert 200 <= len(as_left) <= 260 and as_left == [str(i) for i in range(len(as_left))]
     counts = reindex(bag)
