@@ -152,8 +152,8 @@ def test_the_recorded_run_holds_every_step(recorded):
 
 def test_eval_on_the_bag_equals_the_offline_closed_loop(recorded, tmp_path):
     bag, _, _ = recorded
-    run, topics = read_bag_run(bag)
-    assert topics == {"odom": "/odom", "control": "/control", "truth": "/wrench/truth"}
+    run, topics, refused = read_bag_run(bag)
+    assert topics == {"odom": "/odom", "control": "/control", "truth": "/wrench/truth"} and refused == {}
     offline = run_closed_loop(get_scenario("paper70").shortened(DURATION), ["agno", "ekf"], noise=MeasurementNoise(),
                               rng=np.random.default_rng(0))
     np.testing.assert_allclose(run.t, offline.t, rtol=0, atol=1e-12)

@@ -123,3 +123,86 @@ def test_diagnostic_array():
     assert status.level == DiagnosticStatus.WARN and status.name == "plant_sim: sim"
     assert status.hardware_id == "agno_sim" and status.message == "waiting"
     assert [(kv.key, kv.value) for kv in status.values] == [("step", "3"), ("sim time [s]", "1.5")]
+
+
+# --------------------------------------------------------------------------- bags
+
+def _odometry(k: int, frame: str = "world", child: str = "base_link") -> Odometry:
+    rng = np.random.default_rng(k)
+    eta = np.concatenate([rng.normal(size=3), rng.uniform(-0.5, 0.5, 3)])
+    msg = odometry_msg(10_000_000 * k + 7, eta, rng.normal(size=6), MeasurementNoise())
+    msg.header.frame_id, msg.child_frame_id = frame, child
+    return msg
+
+
+@pytest.mark.parametrize("frames", [("world", "base_link"), ("w", "a/much/longer/child_frame_id")],
+                         ids=["one layout", "mixed layouts"])
+def test_decode_stamped_equals_rclpy_deserialization(frames):
+    """The bag reader's CDR decode gives exactly the fields of rclpy's messages (stamps, frame strings, every
+    double incl. covariances), for one layout (vectorized path) and mixed string lengths (per-message path)."""
+    from agno_sim_node.conversions import decode_stamped
+    from rclpy.serialization import serialize_message
+
+    odoms = [_odometry(k) for k in range(4)] + [_odometry(k, *frames) for k in range(4, 7)]
+    stamps, names, values = decode_stamped([serialize_message(m) for m in odoms], 85, 2)
+    assert stamps.tolist() == [stamp_to_ns(m.header.stamp) for m in odoms]
+    assert names == [(m.header.frame_id, m.child_frame_id) for m in odoms]
+    for row, m in zip(values, odoms):
+        p, o = m.pose.pose.position, m.pose.pose.orientation
+        lin, ang = m.twist.twist.linear, m.twist.twist.angular
+        np.testing.assert_array_equal(row[:7], [p.x, p.y, p.z, o.x, o.y, o.z, o.w])
+        np.testing.assert_array_equal(row[7:43], m.pose.covariance)
+        np.testing.assert_array_equal(row[43:49], [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z])
+        np.testing.assert_array_equal(row[49:], m.twist.covariance)
+    controls = [input_to_control(stamp_from_ns(k), [30.0 + k, 0.1, -0.2, 0.3 * k], frame) for k, frame in
+                enumerate(["base_link", "base_link", frames[1]])]
+    stamps, names, values = decode_stamped([serialize_message(m) for m in controls], 6, 1)
+    assert stamps.tolist() == [0, 1, 2] and [n for (n,) in names] == [m.header.frame_id for m in controls]
+    np.testing.assert_array_equal(values[:, 2:], [control_to_input(m) for m in controls])  # u = [force.z, torque]
+    with pytest.raises(ValueError, match="bytes, expected"):
+        decode_stamped([serialize_message(controls[0])], 85, 2)
+
+
+def test_recorded_run_converts_like_the_node_and_counts_refused_odometry():
+    from agno_sim_node.conversions import recorded_run
+    from rclpy.serialization import serialize_message
+
+    odoms = [_odometry(k) for k in range(5)]
+    odoms[3].pose.pose.orientation.w = 3.0  # not a unit quaternion: refused, as the estimator node refuses it
+    truth = [truth_msg(stamp_to_ns(m.header.stamp), np.arange(6.0)) for m in odoms]
+    controls = [input_to_control(m.header.stamp, [35.0 + k, 0.0, 0.0, 0.0]) for k, m in enumerate(odoms)]
+    run, refused = recorded_run([serialize_message(m) for m in odoms + odoms[:1]],  # a re-send counts once
+                                [serialize_message(m) for m in controls], [serialize_message(m) for m in truth],
+                                (38.0, 0.0, 0.0, 0.0))
+    assert refused == {"bad_quaternion": 1}
+    kept = [m for k, m in enumerate(odoms) if k != 3]
+    for k, m in enumerate(kept):
+        t, eta, eta_dot = odometry_to_state(m)
+        assert run.t[k] == t
+        np.testing.assert_allclose(run.eta[k], eta, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(run.eta_dot[k], eta_dot, rtol=0, atol=1e-15)
+    # u[k]: the control stamped at the sample before (hover first); sample 4 follows the refused 3, whose control
+    # (stamped t_3) is still the one in force over (t_3, t_4].
+    np.testing.assert_array_equal(run.u[:, 0], [38.0, 35.0, 36.0, 38.0])
+    np.testing.assert_array_equal(run.truth, np.tile([0.0, 1.0, 2.0, 5.0], (4, 1)))  # [f_x, f_y, f_z, m_z] world
+
+
+def test_bag_qos_round_trip_and_message_classes():
+    from agno_sim_node.conversions import message_class, qos_from_bag, qos_to_bag
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
+    bag = [qos_to_bag(q) for q in (reliable, latched, best_effort)]
+    assert [q.depth for q in bag] == [10, 1, 5]
+    assert qos_from_bag(bag[:1], 100).reliability == ReliabilityPolicy.RELIABLE
+    assert qos_from_bag(bag[1:2], 100).durability == DurabilityPolicy.TRANSIENT_LOCAL
+    mixed = qos_from_bag(bag, 100)  # every recorded subscriber must match the player
+    assert mixed.reliability == ReliabilityPolicy.BEST_EFFORT and mixed.durability == DurabilityPolicy.VOLATILE
+    assert mixed.depth == 100 and qos_from_bag([], 7).reliability == ReliabilityPolicy.BEST_EFFORT
+    assert message_class("nav_msgs/msg/Odometry") is Odometry
+    for bad in ("nav_msgs/Odometry", "nav_msgs/msg/Nope", "no_such_pkg/msg/X"):
+        with pytest.raises(ValueError):
+            message_class(bad)

@@ -80,25 +80,34 @@ def check_frame(what: str, frame_id: str, expected: str) -> None:
 
 
 def odometry_to_state(msg: Odometry) -> tuple[float, np.ndarray, np.ndarray]:
-    """(t [s], eta (6,), eta_dot (6,)) of an Odometry message (frames and covariance are not looked at).
+    """(t [s], eta (6,), eta_dot (6,)) of an Odometry message (frames and covariance are not looked at); see
+    :func:`state_from_pose_twist` for what is refused."""
+    pose, twist = msg.pose.pose, msg.twist.twist
+    p, o, v, w = pose.position, pose.orientation, twist.linear, twist.angular
+    return state_from_pose_twist(stamp_to_seconds(msg.header.stamp), (p.x, p.y, p.z, o.x, o.y, o.z, o.w,
+                                                                       v.x, v.y, v.z, w.x, w.y, w.z))
+
+
+def state_from_pose_twist(t: float, values) -> tuple[float, np.ndarray, np.ndarray]:
+    """(t, eta, eta_dot) from an Odometry's 13 pose/twist fields in message order: position x y z, orientation
+    x y z w, twist linear x y z, angular x y z (floats). The one odometry conversion: :func:`odometry_to_state`
+    and the bag reader (agno_sim_node.conversions, which decodes the fields without message objects) call it.
 
     Raises RejectedInput "non_finite" for non-finite (or overflowing) fields, "bad_quaternion" for a quaternion
     whose norm is not 1 within QUATERNION_NORM_TOLERANCE (a near-unit one is normalized; a zero one is refused),
     and model.SingularAttitudeError for a roll in the ZXY singular band.
     """
-    pose, twist = msg.pose.pose, msg.twist.twist
-    p, o, v, w = pose.position, pose.orientation, twist.linear, twist.angular
-    values = (p.x, p.y, p.z, o.x, o.y, o.z, o.w, v.x, v.y, v.z, w.x, w.y, w.z)
+    px, py, pz, ox, oy, oz, ow, vx, vy, vz, wx, wy, wz = values
     if not math.isfinite(sum(values)):
         raise RejectedInput("non_finite", "non-finite pose or twist")
-    norm = math.sqrt(o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z)
+    norm = math.sqrt(ow * ow + ox * ox + oy * oy + oz * oz)
     if not abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE:  # an overflowing norm is inf, never within
         raise RejectedInput("bad_quaternion", f"orientation is not a unit quaternion (|q| = {norm:.6g})")
-    quaternion = (o.w / norm, o.x / norm, o.y / norm, o.z / norm)  # core order [w, x, y, z]
-    eta, eta_dot = eta_from_pose_twist((p.x, p.y, p.z), quaternion, (v.x, v.y, v.z), (w.x, w.y, w.z))
+    quaternion = (ow / norm, ox / norm, oy / norm, oz / norm)  # core order [w, x, y, z]
+    eta, eta_dot = eta_from_pose_twist((px, py, pz), quaternion, (vx, vy, vz), (wx, wy, wz))
     if not math.isfinite(sum(eta_dot.tolist())):  # finite but huge body rates can overflow Theta^-1 omega
         raise RejectedInput("non_finite", "twist overflows (non-finite eta_dot)")
-    return stamp_to_seconds(msg.header.stamp), eta, eta_dot
+    return t, eta, eta_dot
 
 
 def odometry_covariance_problem(msg: Odometry) -> str | None:

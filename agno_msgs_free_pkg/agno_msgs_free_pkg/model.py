@@ -337,9 +337,14 @@ def eta_from_pose_twist(position, quaternion, linear_body, angular_body) -> tupl
     (see check_attitude)."""
     xi = euler_from_quaternion(quaternion)
     check_attitude(xi[0])
-    v_world = rotation_from_quaternion(np.asarray(quaternion, dtype=float)) @ np.asarray(linear_body, dtype=float)
-    eta = np.concatenate([np.asarray(position, dtype=float), xi])
-    return eta, np.concatenate([v_world, body_rates_to_euler_rates(xi, angular_body)])
+    w, x, y, z = (float(c) for c in quaternion)
+    vx, vy, vz = (float(c) for c in linear_body)
+    # R v = v + 2 w (r x v) + 2 r x (r x v), r = (x, y, z): no 3x3 matrix per sample (a bag has thousands)
+    cx, cy, cz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
+    v_world = (vx + 2 * (w * cx + y * cz - z * cy), vy + 2 * (w * cy + z * cx - x * cz),
+               vz + 2 * (w * cz + x * cy - y * cx))
+    eta = np.array([*(float(c) for c in position), *xi.tolist()])
+    return eta, np.array([*v_world, *body_rates_to_euler_rates(xi, angular_body).tolist()])
 
 
 def pose_twist_from_eta(eta, eta_dot) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -29,10 +29,15 @@ import threading
 import time
 from pathlib import Path
 
+from agno_msgs_free_pkg.cli import results, write_outputs
 from agno_msgs_free_pkg.estimators import available_estimators
 from agno_msgs_free_pkg.evaluation import evaluate, read_log
 from agno_msgs_free_pkg.metrics import format_table
 from agno_msgs_free_pkg.model import VehicleParams
+from rosbags.rosbag2 import Reader
+
+from .bagfile import reindex
+from .conversions import recorded_run
 
 ODOMETRY = "nav_msgs/msg/Odometry"
 WRENCH = "geometry_msgs/msg/WrenchStamped"
@@ -56,11 +61,8 @@ def _topic(connections, wanted: str | None, msgtype: str, suffix: str | None, ro
 
 def read_bag_run(path: Path, odom: str | None = None, control: str | None = None, truth: str | None = None,
                  vehicle: VehicleParams = VehicleParams()):
-    """A core RecordedRun from a bag (see the module docstring for the topic defaults)."""
-    from rosbags.rosbag2 import Reader
-
-    from .conversions import recorded_run
-
+    """(core RecordedRun, {role: topic}, {reason: odometry samples refused}) of a bag (see the module docstring
+    for the topic defaults)."""
     with Reader(path) as reader:
         connections = reader.connections
         topics = {"odom": _topic(connections, odom, ODOMETRY, None, "odom", True),
@@ -71,8 +73,9 @@ def read_bag_run(path: Path, odom: str | None = None, control: str | None = None
         chosen = [c for c in connections if c.topic in role_of]
         for conn, _, raw in reader.messages(chosen):
             data[role_of[conn.topic]].append(raw)
-    return recorded_run(data["odom"], data["control"], data.get("truth"), (vehicle.mass * vehicle.g, 0.0, 0.0, 0.0),
-                        name=path.name), topics
+    run, refused = recorded_run(data["odom"], data["control"], data.get("truth"),
+                                (vehicle.mass * vehicle.g, 0.0, 0.0, 0.0), name=path.name)
+    return run, topics, refused
 
 
 def _columns(text: str | None) -> dict[str, str]:
@@ -83,16 +86,17 @@ def _columns(text: str | None) -> dict[str, str]:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from agno_msgs_free_pkg.cli import results, write_outputs
-
     names = [n for n in args.estimators.split(",") if n]
     unknown = [n for n in names if n not in available_estimators()]
     if unknown or not names:
         raise ValueError(f"unknown estimator(s) {unknown or names}; available: {', '.join(available_estimators())}")
     start = time.perf_counter()
     if args.source.is_dir():
-        run, topics = read_bag_run(args.source, args.odom, args.control, args.truth)
+        run, topics, refused = read_bag_run(args.source, args.odom, args.control, args.truth)
         where = ", ".join(f"{role} {topic}" for role, topic in topics.items() if topic)
+        if refused:
+            where += "; odometry refused (as the estimator node would): " + ", ".join(
+                f"{n} {kind}" for kind, n in refused.items())
     else:
         run, where = read_log(args.source, _columns(args.columns)), f"columns {args.columns or 'default'}"
     read = time.perf_counter() - start
@@ -108,8 +112,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from rosbags.rosbag2 import Reader
-
     with Reader(args.bag) as reader:
         print(f"{args.bag}: {reader.message_count} messages, {reader.duration * 1e-9:.3f} s, "
               f"storage {sorted(p.suffix for p in args.bag.iterdir() if p.suffix in ('.mcap', '.db3'))}")
@@ -120,8 +122,6 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_reindex(args: argparse.Namespace) -> int:
-    from .bagfile import reindex
-
     counts = reindex(args.bag)
     print(f"{args.bag}: reindexed, {sum(counts.values())} messages: "
           + ", ".join(f"{t} {n}" for t, n in counts.items()))

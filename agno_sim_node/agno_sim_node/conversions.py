@@ -18,16 +18,11 @@ Conventions
 from __future__ import annotations
 
 import importlib
-from collections.abc import Iterable, Mapping, Sequence
+import struct
+from collections.abc import Mapping, Sequence
 
 import numpy as np
-from agno_estimator.conversions import (
-    control_to_input,
-    odometry_from_state,
-    odometry_to_state,
-    stamp_from_ns,
-    stamp_to_ns,
-)
+from agno_estimator.conversions import odometry_from_state, stamp_from_ns, state_from_pose_twist
 from agno_msgs_free_pkg.evaluation import RecordedRun, inputs_applied
 from agno_msgs_free_pkg.model import euler_rate_matrix
 from agno_msgs_free_pkg.scenarios import MeasurementNoise
@@ -36,7 +31,6 @@ from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 
 WORLD_FRAME = "world"
@@ -120,7 +114,6 @@ def diagnostic_array(stamp_ns: int, name: str, hardware_id: str, level: bytes, m
 # --------------------------------------------------------------------------- bags (agno-bag)
 
 _NS = 1_000_000_000
-_TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
 def message_class(msgtype: str) -> type:
@@ -158,43 +151,97 @@ def qos_from_bag(offered: Sequence[Qos], depth: int) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-def recorded_run(odometry: Iterable[bytes], controls: Iterable[bytes], truth: Iterable[bytes] | None,
-                 hover: Sequence[float], name: str = "bag") -> RecordedRun:
-    """A core RecordedRun from serialized (CDR) nav_msgs/Odometry, control and truth geometry_msgs/WrenchStamped
-    messages (the estimator node's conversions; u[k] = the control in force over (t_{k-1}, t_k], see
-    evaluation.inputs_applied). Repeated stamps (lockstep re-sends) count once; truth must be in frame world.
+_CDR_LE = b"\x00\x01\x00\x00"  # encapsulation header: plain CDR, little endian
+_ODOMETRY_DOUBLES = 85  # pose (7) + covariance (36) + twist (6) + covariance (36)
 
-    Deserialized by rosbags (4x faster here than rclpy's message classes); its messages have the rclpy field
-    names, so the estimator node's conversions read them unchanged."""
-    deserialize = _TYPESTORE.deserialize_cdr
+
+def _cdr_string(data: bytes, offset: int) -> tuple[str, int]:
+    """A CDR string at ``offset`` (aligned to 4, relative to the payload after the 4-byte encapsulation):
+    (text, offset after it)."""
+    offset = (offset + 3) & ~3
+    (length,) = struct.unpack_from("<I", data, 4 + offset)
+    return data[8 + offset:7 + offset + length].decode(), offset + 4 + length
+
+
+def _layout(data: bytes, strings: int) -> tuple[list[str], int]:
+    """(the strings after the stamp, byte offset of the float64 block) of one serialized message."""
+    offset, names = 8, []
+    for _ in range(strings):
+        name, offset = _cdr_string(data, offset)
+        names.append(name)
+    return names, 4 + ((offset + 7) & ~7)
+
+
+def decode_stamped(raw: Sequence[bytes], doubles: int, strings: int) -> tuple[np.ndarray, list[tuple], np.ndarray]:
+    """Decode serialized messages of a header-first type whose other fields are ``strings`` - 1 more strings and
+    then ``doubles`` float64 (geometry_msgs/WrenchStamped: 1, 6; nav_msgs/Odometry: 2, 85), without message
+    objects (a bag is read ~10x faster than through rosbags' or rclpy's deserializers). Returns (stamps ns
+    (N,) int64, per message the strings (frame_id, ...), (N, doubles) float64). Raises ValueError for another
+    encoding or a size that does not fit the layout."""
+    if not raw:
+        return np.empty(0, dtype=np.int64), [], np.empty((0, doubles))
+    names, start = _layout(raw[0], strings)
+    size, head = start + 8 * doubles, raw[0][:4] + raw[0][12:start]
+    if all(len(d) == size and d[:4] + d[12:start] == head for d in raw):  # one layout (usual): vectorized
+        block = np.frombuffer(b"".join(raw), dtype=np.uint8).reshape(len(raw), size)
+        if raw[0][:4] != _CDR_LE:
+            raise ValueError(f"not little-endian CDR (encapsulation {bytes(raw[0][:4]).hex()})")
+        sec = block[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
+        nanosec = block[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
+        return sec * _NS + nanosec, [tuple(names)] * len(raw), block[:, start:].copy().view("<f8")
+    stamps = np.empty(len(raw), dtype=np.int64)
+    frames, values = [], np.empty((len(raw), doubles))
+    for i, data in enumerate(raw):
+        if data[:4] != _CDR_LE:
+            raise ValueError(f"message {i}: not little-endian CDR (encapsulation {bytes(data[:4]).hex()})")
+        sec, nanosec = struct.unpack_from("<iI", data, 4)
+        stamps[i] = sec * _NS + nanosec
+        names, start = _layout(data, strings)
+        frames.append(tuple(names))
+        if len(data) != start + 8 * doubles:
+            raise ValueError(f"message {i}: {len(data)} bytes, expected {start + 8 * doubles} for this layout")
+        values[i] = np.frombuffer(data, dtype="<f8", count=doubles, offset=start)
+    return stamps, frames, values
+
+
+def recorded_run(odometry: Sequence[bytes], controls: Sequence[bytes], truth: Sequence[bytes] | None,
+                 hover: Sequence[float], name: str = "bag") -> tuple[RecordedRun, dict[str, int]]:
+    """A core RecordedRun from serialized (CDR) nav_msgs/Odometry, control and truth geometry_msgs/WrenchStamped
+    messages, and the odometry samples refused per reason (as the estimator node refuses them: the one
+    conversion, agno_estimator.conversions.state_from_pose_twist). u[k] = the control in force over
+    (t_{k-1}, t_k] (evaluation.inputs_applied; u = [force.z, torque] as control_to_input). Repeated stamps
+    (lockstep re-sends) count once; truth must be in frame world."""
+    stamps, _, fields = decode_stamped(odometry, _ODOMETRY_DOUBLES, 2)
+    pose_twist = np.hstack([fields[:, 0:7], fields[:, 43:49]]).tolist()  # covariances are not used
     states: dict[int, tuple] = {}
-    for data in odometry:
-        msg = deserialize(data, "nav_msgs/msg/Odometry")
-        states.setdefault(stamp_to_ns(msg.header.stamp), odometry_to_state(msg))
+    refused: dict[str, int] = {}
+    for stamp, values in zip(stamps.tolist(), pose_twist):
+        if stamp in states:
+            continue
+        try:
+            states[stamp] = state_from_pose_twist(stamp / _NS, values)
+        except ValueError as err:
+            kind = getattr(err, "kind", type(err).__name__)
+            refused[kind] = refused.get(kind, 0) + 1
     if not states:
-        raise ValueError(f"{name}: no odometry messages")
-    stamps = sorted(states)
-    t = np.array([states[s][0] for s in stamps])
-    inputs: dict[int, np.ndarray] = {}
-    for data in controls:
-        msg = deserialize(data, "geometry_msgs/msg/WrenchStamped")
-        inputs.setdefault(stamp_to_ns(msg.header.stamp), control_to_input(msg))
-    keys = sorted(inputs)
-    u = inputs_applied(np.array(stamps, dtype=np.int64), np.array(keys, dtype=np.int64),
-                       np.array([inputs[k] for k in keys]), hover)
+        raise ValueError(f"{name}: no usable odometry messages (refused: {refused or 'none'})")
+    keys = sorted(states)
+    t = np.array([states[s][0] for s in keys])
+    control_stamps, _, wrenches = decode_stamped(controls, 6, 1)
+    order = np.argsort(control_stamps, kind="stable")
+    u = inputs_applied(np.array(keys, dtype=np.int64), control_stamps[order], wrenches[order][:, 2:], hover)
     truth_world = None
     if truth is not None:
-        channels: dict[int, list[float]] = {}
-        for data in truth:
-            msg = deserialize(data, "geometry_msgs/msg/WrenchStamped")
-            if msg.header.frame_id != WORLD_FRAME:
-                raise ValueError(f"{name}: truth must be in frame {WORLD_FRAME!r}, got {msg.header.frame_id!r}")
-            f, m = msg.wrench.force, msg.wrench.torque
-            channels.setdefault(stamp_to_ns(msg.header.stamp), [f.x, f.y, f.z, m.z])
-        missing = [s for s in stamps if s not in channels]
+        truth_stamps, frames, wrenches = decode_stamped(truth, 6, 1)
+        wrong = sorted({f for (f,) in frames if f != WORLD_FRAME})
+        if wrong:
+            raise ValueError(f"{name}: truth must be in frame {WORLD_FRAME!r}, got {wrong}")
+        channels = dict(zip(truth_stamps.tolist(), wrenches[:, [0, 1, 2, 5]]))
+        missing = [s for s in keys if s not in channels]
         if missing:
             raise ValueError(f"{name}: {len(missing)} odometry stamps have no truth sample (first at "
                              f"{missing[0] / _NS:.9f} s)")
-        truth_world = np.array([channels[s] for s in stamps])
-    return RecordedRun(t, np.array([states[s][1] for s in stamps]), np.array([states[s][2] for s in stamps]), u,
-                       truth_world, name)
+        truth_world = np.array([channels[s] for s in keys])
+    run = RecordedRun(t, np.array([states[s][1] for s in keys]), np.array([states[s][2] for s in keys]), u,
+                      truth_world, name)
+    return run, refused
