@@ -154,6 +154,10 @@ def test_eval_on_the_bag_equals_the_offline_closed_loop(recorded, tmp_path):
     bag, _, _ = recorded
     run, topics, refused = read_bag_run(bag)
     assert topics == {"odom": "/odom", "control": "/control", "truth": "/wrench/truth"} and refused == {}
+    named, _, _ = read_bag_run(bag, odom="/odom", control="/control", truth="/wrench/truth")  # topic options
+    np.testing.assert_array_equal(named.eta, run.eta)
+    with pytest.raises(ValueError, match="--control /wrench/agno_x: no geometry_msgs/msg/WrenchStamped topic"):
+        read_bag_run(bag, control="/wrench/agno_x")
     offline = run_closed_loop(get_scenario("paper70").shortened(DURATION), ["agno", "ekf"], noise=MeasurementNoise(),
                               rng=np.random.default_rng(0))
     np.testing.assert_allclose(run.t, offline.t, rtol=0, atol=1e-12)
@@ -167,17 +171,18 @@ def test_eval_on_the_bag_equals_the_offline_closed_loop(recorded, tmp_path):
                                                                "wrench_estimates.png"}
 
 
-def collect_estimates(context, executor, bag, *, loop=False, condition=None):
-    """Replay odom + control of ``bag`` into a fresh agno EstimatorNode; returns (estimates in arrival order as
-    (stamp ns, [fx, fy, fz, mz])), estimator node, player)."""
-    estimator = EstimatorNode(context=context, parameter_overrides=[Parameter("control_timeout", value=5.0)])
+def collect_estimates(context, executor, bag, *, loop=False, condition=None, clock=False):
+    """Replay odom + control of ``bag`` into a fresh agno EstimatorNode (with ``clock``: /clock from the bag and
+    use_sim_time); returns (estimates in arrival order as (stamp ns, [fx, fy, fz, mz])), estimator node, player)."""
+    estimator = EstimatorNode(context=context, parameter_overrides=[Parameter("control_timeout", value=5.0),
+                                                                    Parameter("use_sim_time", value=clock)])
     sink = Node("sink", context=context)
     out = []
     sink.create_subscription(WrenchStamped, "/wrench/agno", lambda m: out.append(
         (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
          [m.wrench.force.x, m.wrench.force.y, m.wrench.force.z, m.wrench.torque.z])), 1000)
     player = BagPlayer(bag, fast=True, loop=loop, topics=["/odom", "/control"], wait_for_subscribers=1,
-                       context=context)
+                       clock=clock, context=context)
     for node in (estimator, sink, player):
         executor.add_node(node)
     done = condition or (lambda: player.finished and len({s for s, _ in out}) == round(DURATION / 0.01) + 1)
@@ -185,10 +190,15 @@ def collect_estimates(context, executor, bag, *, loop=False, condition=None):
     return out, estimator, player
 
 
-def test_replay_into_a_fresh_estimator_gives_the_recorded_estimates(recorded):
+@pytest.mark.parametrize("clock", [False, True], ids=["wall clock", "use_sim_time on the bag's /clock"])
+def test_replay_into_a_fresh_estimator_gives_the_recorded_estimates(recorded, clock):
     bag, got, _ = recorded
     with ros_context() as (context, executor):
-        out, _, player = collect_estimates(context, executor, bag)
+        out, estimator, player = collect_estimates(context, executor, bag, clock=clock)
+        if clock:  # the node's ROS time is the bag's: /clock = each played message's recorded time
+            with Reader(bag) as reader:
+                last = max(ts for c, ts, _ in reader.messages() if c.topic in ("/odom", "/control"))
+            assert spin_until(executor, lambda: estimator.get_clock().now().nanoseconds == last, 5.0)
     replayed = dict((round(s * 1e-9, 9), v) for s, v in out)
     assert set(replayed) == set(got["agno"])
     worst = max(max(abs(a - b) for a, b in zip(replayed[s], got["agno"][s])) for s in replayed)
@@ -257,12 +267,13 @@ def recorder_and_source(bag: Path, storage: str):
         proc.communicate(timeout=30)
 
 
-@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_recorder_process_sigint_closes_the_bag_with_every_message(tmp_path, storage):
+@pytest.mark.parametrize(("storage", "sig"), [("mcap", signal.SIGINT), ("sqlite3", signal.SIGINT),
+                                             ("mcap", signal.SIGTERM)])
+def test_recorder_process_stopped_by_a_signal_closes_the_bag_with_every_message(tmp_path, storage, sig):
     bag = tmp_path / "bag"
     with recorder_and_source(bag, storage) as (proc, publish):
         publish(range(300), checkpointed_at_least=300)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         output = proc.communicate(timeout=30)[0]
     assert proc.returncode == 0, output
     assert "300 messages on 1 topics" in output and "DDS-reported lost: 0" in output, output
