@@ -125,7 +125,8 @@ class AdmittanceFilter:
     def usable(self, wrench) -> bool:
         """True if ``wrench`` is an estimate the reference may follow: 4 finite values, each within wrench_bound."""
         w = np.asarray(wrench, dtype=float).reshape(-1)
-        return w.shape == (4,) and bool(np.all(np.isfinite(w)) and np.all(np.abs(w) <= self._bound))
+        # Scalar, not numpy reductions: this runs every control step.
+        return w.shape == (4,) and all(math.isfinite(v) and abs(v) <= b for v, b in zip(w.tolist(), self._bound))
 
     def update(self, t: float, wrench, desired: Reference | None = None, hold: bool = False) -> Reference:
         """Advance to time t (s) with the estimate wrench = [f_x, f_y, f_z, m_z] (world, N, N m).
