@@ -116,6 +116,29 @@ def test_recorder_writes_what_was_published_byte_for_byte(tmp_path):
     assert mcap_count(tmp_path / "bag") == 250
 
 
+def test_a_typed_topic_follows_a_best_effort_publisher_that_appears_later(tmp_path):
+    """Subscribed (reliable) before its publisher exists; the publisher turns out best-effort, which a reliable
+    subscription never matches: the recorder subscribes again best-effort and records it."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    with ros_context() as (context, executor):
+        recorder = BagRecorder(tmp_path / "bag", ["/sensor:std_msgs/msg/String"], context=context,
+                               discovery_period=0.05)
+        source = Node("sensor_source", context=context)
+        for node in (recorder, source):
+            executor.add_node(node)
+        pub = source.create_publisher(String, "/sensor", QoSProfile(depth=100,
+                                                                    reliability=ReliabilityPolicy.BEST_EFFORT))
+        assert spin_until(executor, lambda: pub.get_subscription_count() == 1)
+        for i in range(20):
+            pub.publish(String(data=str(i)))
+        assert spin_until(executor, lambda: recorder.received["/sensor"] == 20)
+        recorder.close(executor)
+    with Reader(tmp_path / "bag") as reader:
+        (conn,) = reader.connections
+    assert conn.msgcount == 20 and conn.ext.offered_qos_profiles[0].reliability.name == "BEST_EFFORT"
+
+
 # ---------------------------------------------------------------------------- a recorded lockstep run
 
 @pytest.fixture(scope="module")

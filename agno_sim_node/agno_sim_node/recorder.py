@@ -5,9 +5,10 @@
   ``all_topics`` takes every topic that appears (ROS-hidden ones excepted). The graph is polled every
   ``discovery_period`` s, so topics that appear later are recorded from then on.
 * QoS: the publishers' (as the graph reports them when the topic is subscribed): reliable if every publisher is
-  reliable, transient-local if every one is; volatile reliable for a typed topic with no publisher yet. The
-  history is keep-last ``depth``, deep so a burst waits in the queue rather than being overwritten. An
-  incompatible publisher (say best-effort against our reliable subscription) is logged.
+  reliable, transient-local if every one is; volatile reliable for a typed topic with no publisher yet, made
+  best-effort as soon as a best-effort publisher of it shows up. The history is keep-last ``depth``, deep so a
+  burst waits in the queue rather than being overwritten. An incompatible publisher (one that joins later) is
+  logged.
 * Metadata: each topic's offered QoS profiles and the type hash (RIHS01) its publishers report (read at its
   first message), else the type's hash from rosbags' Jazzy typestore. A topic with no message is not in the bag.
 * Durability of the file: the bag is checkpointed every ``flush_interval`` s and whenever a topic is added
@@ -63,7 +64,9 @@ class BagRecorder(Node):
         self._wanted, self._all, self._depth = wanted, all_topics, depth
         self._typestore = get_typestore(Stores.ROS2_JAZZY)
         self._writer.open()
-        self._topics: dict[str, object] = {}  # name -> subscription
+        self._topics: dict[str, tuple] = {}  # name -> (message class, callback, transient-local)
+        self._subscriptions_by_topic: dict[str, object] = {}
+        self._blind: set[str] = set()  # typed topics subscribed before a publisher was seen
         self.received: dict[str, int] = {}
         self.lost: dict[str, int] = {}
         self.write_errors: dict[str, int] = {}
@@ -83,7 +86,8 @@ class BagRecorder(Node):
         return sorted(self._topics)
 
     def discover(self) -> None:
-        """Subscribe to wanted topics that have appeared in the graph."""
+        """Subscribe to wanted topics that have appeared in the graph (and adapt blind subscriptions)."""
+        self._adapt_blind()
         own = {self.resolve_topic_name("/rosout"), "/parameter_events"} if self._all else set()
         for name, types in self.get_topic_names_and_types():
             if name in self._topics or name in self._skipped or (not self._all and name not in self._wanted):
@@ -109,18 +113,44 @@ class BagRecorder(Node):
             self._skip(name, f"type {msgtype} unknown here ({err})")
             return
         offered = [p.qos_profile for p in publishers]
-        reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
         latched = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+        self.received[name], self.lost[name] = 0, 0
+        if not publishers:
+            self._blind.add(name)
+        self._topics[name] = (cls, self._store(name, msgtype, msgdef), latched)
+        self._create(name, self._reliable(offered))
+        self.get_logger().info(f"recording {name} ({msgtype})")
+
+    @staticmethod
+    def _reliable(offered: list) -> bool:
+        """Reliable only if every publisher is: a reliable subscription does not match a best-effort one."""
+        return all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+
+    def _create(self, name: str, reliable: bool) -> None:
+        cls, callback, latched = self._topics[name]
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self._depth,
                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-        self.received[name], self.lost[name] = 0, 0
         events = SubscriptionEventCallbacks(message_lost=lambda info, n=name: self._on_lost(n, info),
                                             incompatible_qos=lambda info, n=name: self._on_incompatible(n, info))
-        subscription = self.create_subscription(cls, name, self._store(name, msgtype, msgdef), qos, raw=True,
-                                                event_callbacks=events)
-        self._topics[name] = subscription
-        self.get_logger().info(f"recording {name} ({msgtype})")
+        old = self._subscriptions_by_topic.pop(name, None)
+        if old is not None:
+            self.destroy_subscription(old)
+        self._subscriptions_by_topic[name] = self.create_subscription(cls, name, callback, qos, raw=True,
+                                                                      event_callbacks=events)
+
+    def _adapt_blind(self) -> None:
+        """A topic subscribed by type before any publisher existed got a reliable subscription; once its
+        publishers show up and one is best-effort, subscribe again best-effort (the same callback, so the same
+        bag connection), or that publisher's messages would never arrive."""
+        for name in list(self._blind):
+            publishers = self.get_publishers_info_by_topic(name)
+            if not publishers:
+                continue
+            self._blind.discard(name)
+            if not self._reliable([p.qos_profile for p in publishers]):
+                self._create(name, reliable=False)
+                self.get_logger().info(f"{name}: a publisher is best-effort: subscribed again best-effort")
 
     def _add_connection(self, name: str, msgtype: str, msgdef: str):
         """The topic's bag connection, made at its first message: its publishers (offered QoS, type hash) are
