@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -9,13 +10,15 @@ from contextlib import contextmanager
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 
 
 @contextmanager
-def ros_context() -> Iterator[tuple[Context, SingleThreadedExecutor]]:
-    """rclpy initialised on a private Context with its own executor; everything is torn down after."""
+def ros_context(domain_id: int | None = None) -> Iterator[tuple[Context, SingleThreadedExecutor]]:
+    """rclpy initialised on a private Context (DDS domain ``domain_id``, default ROS_DOMAIN_ID) with its own
+    executor; everything is torn down after."""
     context = Context()
-    rclpy.init(context=context)
+    rclpy.init(context=context, domain_id=domain_id)
     executor = SingleThreadedExecutor(context=context)
     try:
         yield context, executor
@@ -23,6 +26,12 @@ def ros_context() -> Iterator[tuple[Context, SingleThreadedExecutor]]:
         for node in list(executor.get_nodes()):
             executor.remove_node(node)
             node.destroy_node()
+        # Also every node of this context a test made but did not add to the executor: a node outlives its
+        # context's shutdown in the DDS graph (its participant stays), so later tests of the session would
+        # see it (measured: a leaked node was still listed 3 s after shutdown).
+        for obj in gc.get_objects():
+            if isinstance(obj, Node) and obj.context is context and obj.handle is not None:
+                obj.destroy_node()
         executor.shutdown()
         rclpy.shutdown(context=context)
 

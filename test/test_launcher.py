@@ -41,11 +41,12 @@ def processes_with(marker: str) -> list[int]:
     return pids
 
 
-def launch(namespace: str, *args: str) -> tuple[subprocess.Popen, list[str]]:
-    """Start agno-launch; returns once its controller is up (the simulator starts seconds later, after the
-    graph is connected), with the output read so far."""
+def launch(namespace: str, *args: str, domain: int | None = None) -> tuple[subprocess.Popen, list[str]]:
+    """Start agno-launch (in DDS domain ``domain``, default the session's); returns once its controller is up
+    (the simulator starts seconds later, after the graph is connected), with the output read so far."""
+    env = dict(os.environ, **({} if domain is None else {"ROS_DOMAIN_ID": str(domain)}))
     proc = subprocess.Popen([str(BIN / "agno-launch"), "--namespace", namespace, *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True, env=env)
     lines = []
     for line in proc.stdout:
         lines.append(line)
@@ -81,13 +82,19 @@ def recorded_steps(bag: Path) -> dict[str, int]:
     return {topic: len(s) for topic, s in stamps.items()}
 
 
-def short_run(tmp_path, namespace):
-    """One 2-s lockstep run with agno and ekf, recorded to tmp_path/bag: (exit status, output, messages seen per
-    topic)."""
+def attempt_domain(attempt: int) -> int:
+    """A DDS domain of its own for each attempt of the short run (102..221, clear of the sessions' 1..101), so
+    an attempt never meets what an earlier test or attempt left in the graph."""
+    return 102 + (3 * (os.getpid() % 40) + attempt) % 120
+
+
+def short_run(tmp_path, namespace, domain: int):
+    """One 2-s lockstep run with agno and ekf in DDS domain ``domain``, recorded to tmp_path/bag: (exit status,
+    output, messages seen per topic)."""
     proc, head = launch(namespace, "--duration", "2", "--estimators", "agno,ekf", "--out", str(tmp_path),
-                        "--record", str(tmp_path / "bag"))
+                        "--record", str(tmp_path / "bag"), domain=domain)
     try:
-        with ros_context() as (context, executor):
+        with ros_context(domain_id=domain) as (context, executor):
             seen = listen(context, executor, namespace)
             spin_until(executor, lambda: proc.poll() is not None, timeout=120)
         out, _ = proc.communicate(timeout=30)
@@ -113,7 +120,7 @@ def test_short_run_publishes_everything_scores_like_agno_sim_and_ends_clean(tmp_
     # must still end clean.
     for attempt in range(3):
         namespace = f"/launch_test_{os.getpid()}_{attempt}"
-        status, out, seen = short_run(tmp_path / f"ros{attempt}", namespace)
+        status, out, seen = short_run(tmp_path / f"ros{attempt}", namespace, attempt_domain(attempt))
         assert status == 0, out
         assert processes_with(namespace) == []  # the launcher waited for (and reaped) every node
         ros = json.loads((tmp_path / f"ros{attempt}" / "metrics.json").read_text())
@@ -122,7 +129,10 @@ def test_short_run_publishes_everything_scores_like_agno_sim_and_ends_clean(tmp_
         if all(count > 0 for count in seen.values()) and complete and reproduces(ros) and recorded_steps(bag) == {
                 "/odom": 201, "/control": 201}:
             break
-        print(f"attempt {attempt}: incomplete discovery: seen {seen}\n{out}")
+        summary = [line for line in out.splitlines() if not line.startswith("[") or "WARN" in line
+                   or "] done" in line or "recorded" in line]
+        print(f"attempt {attempt}: incomplete: seen {seen}; bag {recorded_steps(bag) if (bag / "metadata.yaml").exists() else None}\n"
+              + "\n".join(summary))
     assert all(count > 0 for count in seen.values()), seen
     assert "samples paired: agno 201, ekf 201; truth 201" in out, out
     assert any(line.startswith("[plant_sim]") for line in out.splitlines())  # logs forwarded with prefixes
