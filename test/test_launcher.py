@@ -131,8 +131,8 @@ def test_short_run_publishes_everything_scores_like_agno_sim_and_ends_clean(tmp_
             break
         summary = [line for line in out.splitlines() if not line.startswith("[") or "WARN" in line
                    or "] done" in line or "recorded" in line]
-        print(f"attempt {attempt}: incomplete: seen {seen}; bag {recorded_steps(bag) if (bag / "metadata.yaml").exists() else None}\n"
-              + "\n".join(summary))
+        steps = recorded_steps(bag) if (bag / "metadata.yaml").exists() else None
+        print(f"attempt {attempt}: incomplete: seen {seen}; bag {steps}\n" + "\n".join(summary))
     assert all(count > 0 for count in seen.values()), seen
     assert "samples paired: agno 201, ekf 201; truth 201" in out, out
     assert any(line.startswith("[plant_sim]") for line in out.splitlines())  # logs forwarded with prefixes
