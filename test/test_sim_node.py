@@ -355,10 +355,12 @@ def test_parameters_declared_once_with_descriptions_and_ranges():
         sim = start(context, executor)
         names = [s.name for s in SPECS]
         assert names == ["scenario", "scenario_file", "noise", "seed", "rate", "lockstep", "real_time_factor",
-                         "duration", "substeps", "republish_period", "truth_subscribers", "odom_subscribers"]
+                         "duration", "substeps", "republish_period", "truth_subscribers", "queue_depth",
+                         "odom_subscribers"]
         for spec in SPECS:
             desc = sim.describe_parameter(spec.name)
-            read_only = {"scenario", "scenario_file", "seed", "lockstep", "truth_subscribers", "odom_subscribers"}
+            read_only = {"scenario", "scenario_file", "seed", "lockstep", "truth_subscribers", "odom_subscribers",
+                         "queue_depth"}
             assert desc.description and desc.read_only == (spec.name in read_only)
             assert sim.get_parameter(spec.name).value == spec.default
         assert sim.describe_parameter("rate").floating_point_range[0].to_value == 10000.0

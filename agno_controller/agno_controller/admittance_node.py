@@ -35,7 +35,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from agno_estimator.parameters import ParameterSpec, ParameterTable
+from agno_estimator.parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable, with_depth
 from agno_estimator.runtime import run
 from agno_msgs_free_pkg.admittance import AdmittanceConfig, AdmittanceFilter
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -84,6 +84,7 @@ SPECS = (
     ParameterSpec("start_pose", [math.nan] * 4,
                   "start pose [x, y, z, yaw] (m, rad) = workspace centre and default eta_d; "
                   "all NaN = the first odometry on `odom`", read_only=True),
+    QUEUE_DEPTH,
 )
 
 
@@ -131,14 +132,15 @@ class AdmittanceNode(Node):
         self.counts = dict.fromkeys(("estimates", "desired", "updates", "hold_updates", "non_finite", "implausible",
                                      "wrong_frame", "dropped_old", "dropped_early", "stale_checks", "resent"), 0)
         self._last_reference = None
-        self._pub = self.create_publisher(MultiDOFJointTrajectory, "reference", STATE_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.table = ParameterTable(self, SPECS, build_settings, self._apply)
+        qos = with_depth(STATE_QOS, self.get_parameter("queue_depth").value)
+        self._pub = self.create_publisher(MultiDOFJointTrajectory, "reference", qos)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         if self.settings.start_pose is not None:
             self.filter = AdmittanceFilter(self.settings.filter, start_eta(self.settings.start_pose))
-        self.create_subscription(WrenchStamped, "wrench_estimate", self._on_estimate, STATE_QOS)
-        self.create_subscription(PoseStamped, "desired", self._on_desired, STATE_QOS)
-        self.create_subscription(Odometry, "odom", self._on_odom, STATE_QOS)
+        self.create_subscription(WrenchStamped, "wrench_estimate", self._on_estimate, qos)
+        self.create_subscription(PoseStamped, "desired", self._on_desired, qos)
+        self.create_subscription(Odometry, "odom", self._on_odom, qos)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady_clock())
         self.get_logger().info(f"ready (start pose: "
                                f"{'first odometry' if self.filter is None else self.settings.start_pose})")

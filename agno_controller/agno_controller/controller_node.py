@@ -33,7 +33,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from agno_estimator.parameters import ParameterSpec, ParameterTable
+from agno_estimator.parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable, with_depth
 from agno_estimator.runtime import run
 from agno_msgs_free_pkg.allocation import ControlAllocator, RotorLimits
 from agno_msgs_free_pkg.control import AttitudeGains, FlightController, PositionGains, Reference
@@ -85,6 +85,7 @@ SPECS = (
     ParameterSpec("reference_timeout", 0.05,
                   "wall time (s) an odometry waits for the reference of its stamp before using the latest",
                   range=(1e-4, 10.0)),
+    QUEUE_DEPTH,
 )
 
 
@@ -130,13 +131,14 @@ class ControllerNode(Node):
         self._answered: tuple[float, tuple] | None = None  # (stamp s, messages) of the last published answer
         self.last = {"desired": np.full(4, math.nan), "commanded": np.full(4, math.nan),
                      "scale": np.full(4, math.nan), "reference_exact": None}
-        self._pubs = (self.create_publisher(WrenchStamped, "uav1/command", STATE_QOS),
-                      self.create_publisher(WrenchStamped, "uav2/command", STATE_QOS))
-        self._control_pub = self.create_publisher(WrenchStamped, "control", STATE_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.table = ParameterTable(self, SPECS, lambda v: build_settings(v, params), self._apply)
-        self.create_subscription(Odometry, "odom", self._on_odom, STATE_QOS)
-        self.create_subscription(MultiDOFJointTrajectory, "reference", self._on_reference, STATE_QOS)
+        qos = with_depth(STATE_QOS, self.get_parameter("queue_depth").value)
+        self._pubs = (self.create_publisher(WrenchStamped, "uav1/command", qos),
+                      self.create_publisher(WrenchStamped, "uav2/command", qos))
+        self._control_pub = self.create_publisher(WrenchStamped, "control", qos)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(Odometry, "odom", self._on_odom, qos)
+        self.create_subscription(MultiDOFJointTrajectory, "reference", self._on_reference, qos)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady_clock())
         self.get_logger().info("ready")
 

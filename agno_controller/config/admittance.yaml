@@ -10,6 +10,7 @@
     wrench_bound: [50.0, 50.0, 50.0, 20.0]    # N, N m: a larger |estimate| is implausible -> hold
     estimate_timeout: 0.1                     # s (node clock) without an estimate -> hold
     rate: 100.0                               # Hz, stale-check / hold-update timer (node clock)
+    queue_depth: 10                           # read-only: keep-last depth of the state topics
     # Not set here, defaults (written as .inf/.nan, which only the rcl --params-file parser reads as doubles):
     # workspace: [2.0, 2.0, 1.0]              # half-widths (m) of the box around the start pose; default: none
     # start_pose: [0.0, 0.0, 0.0, 0.0]        # [x, y, z, yaw] (m, rad); default: the first odometry on `odom`

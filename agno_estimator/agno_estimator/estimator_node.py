@@ -99,7 +99,7 @@ from .conversions import (
     odometry_covariance_problem,
     odometry_to_state,
 )
-from .parameters import ParameterSpec, ParameterTable
+from .parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable, with_depth
 from .runtime import run
 
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -169,9 +169,7 @@ def parameter_specs(estimator: str = "agno") -> list[ParameterSpec]:
         ParameterSpec("odom_frame_id", WORLD_FRAME, "expected header.frame_id of odom ('' = not checked)"),
         ParameterSpec("odom_child_frame_id", BODY_FRAME, "expected child_frame_id of odom ('' = not checked)"),
         ParameterSpec("control_frame_id", BODY_FRAME, "expected header.frame_id of control ('' = not checked)"),
-        ParameterSpec("queue_depth", 10, "keep-last depth of the odom/control subscriptions and the estimate "
-                      "publisher; raise it for lockstep runs where this estimator may lag the loop (a full "
-                      "queue drops the oldest sample)", range=(1, 100000), read_only=True),
+        QUEUE_DEPTH,
         ParameterSpec("k0", agno.k0, "AGNO minimum gain k0 (eq. 39), > 0"),
         ParameterSpec("k1", agno.k1, "AGNO speed gain k1 (eq. 39), >= 0"),
         ParameterSpec("k2", agno.k2, "AGNO inertia gain k2 (eq. 39), >= 0"),
@@ -317,8 +315,7 @@ class EstimatorNode(Node):
                                      lambda values: build_settings(values, vehicle), self._apply)
         name = self._settings.estimator
         depth = self.get_parameter("queue_depth").value
-        qos = QoSProfile(reliability=STATE_QOS.reliability, history=STATE_QOS.history, depth=depth,
-                         durability=STATE_QOS.durability)
+        qos = with_depth(STATE_QOS, depth)
         self._publisher = self.create_publisher(WrenchStamped, f"wrench/{name}", qos)
         self._out = WrenchStamped()  # reused: publish() serializes it at once
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", STATE_QOS)

@@ -20,6 +20,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
 
 Config = TypeVar("Config")
 
@@ -109,3 +110,16 @@ def _plain(value: Any) -> Any:
 
 def _listing(values: dict[str, Any]) -> str:
     return ", ".join(f"{name}={_plain(v)!r}" for name, v in values.items())
+
+
+QUEUE_DEPTH = ParameterSpec(
+    "queue_depth", 10, "keep-last depth of the node's state publishers and subscriptions; raise it for lockstep "
+    "runs, where readers outside the lockstep chain (estimators other than the driver, a recorder) may fall "
+    "behind the loop: a full history drops the oldest sample, on the publisher's side as on the reader's",
+    range=(1, 100000), read_only=True)
+"""The one queue_depth parameter of every node."""
+
+
+def with_depth(qos: QoSProfile, depth: int) -> QoSProfile:
+    """``qos`` with keep-last ``depth``."""
+    return QoSProfile(reliability=qos.reliability, history=qos.history, depth=depth, durability=qos.durability)

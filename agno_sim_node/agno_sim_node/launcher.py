@@ -106,20 +106,23 @@ def recorded_topics(namespace: str, estimators: list[str]) -> list[str]:
 def plan(args: argparse.Namespace) -> list[Child]:
     """The processes to start, in start order (the simulator last, so subscribers are up first)."""
     bindir = Path(sys.executable).parent
+    # Lockstep waits for exact pairs (a wall-time hiccup must not make one stale); real time must not wait.
+    pairing_timeout = 2.0 if args.lockstep else 0.05
+    # Only the driver is in the lockstep chain; other estimators (and the recorder) may lag and must not lose
+    # samples: deep histories on every state publisher and subscription (a publisher's keep-last 10 overwrote
+    # samples a loaded non-driver estimator had not taken yet).
+    queue_depth = 20000 if args.lockstep else 10
     sim_overrides = {"scenario": args.scenario, "noise": args.noise, "seed": args.seed, "lockstep": args.lockstep,
                      "real_time_factor": args.real_time_factor,
                      "truth_subscribers": 1 + (args.record is not None),  # our monitor (and recorder)
                      # every odometry reader: a non-driver estimator or the recorder missing step 0 would
                      # start from step 1 (DDS discovery of the simulator can lag here)
-                     "odom_subscribers": len(args.estimators) + 1 + (args.record is not None)}
+                     "odom_subscribers": len(args.estimators) + 1 + (args.record is not None),
+                     "queue_depth": queue_depth}
     if args.duration is not None:
         sim_overrides["duration"] = float(args.duration)
     if args.scenario_file is not None:
         sim_overrides["scenario_file"] = str(args.scenario_file.resolve())
-    # Lockstep waits for exact pairs (a wall-time hiccup must not make one stale); real time must not wait.
-    pairing_timeout = 2.0 if args.lockstep else 0.05
-    # Only the driver is in the lockstep chain; other estimators may lag and must not lose samples.
-    queue_depth = 20000 if args.lockstep else 10
     children = []
     for name in args.estimators:
         children.append(Child(f"{name}_estimator", [str(bindir / "estimator"), *_ros_args(
@@ -128,10 +131,11 @@ def plan(args: argparse.Namespace) -> list[Child]:
              "queue_depth": queue_depth}, {})]))
     children.append(Child("admittance", [str(bindir / "admittance"), *_ros_args(
         "admittance", args.namespace, [config_file("agno_controller", "admittance.yaml")],
-        {"use_sim_time": True, "start_pose": "[0.0,0.0,0.0,0.0]"}, {"wrench_estimate": f"wrench/{args.driver}"})]))
+        {"use_sim_time": True, "start_pose": "[0.0,0.0,0.0,0.0]", "queue_depth": queue_depth},
+        {"wrench_estimate": f"wrench/{args.driver}"})]))
     children.append(Child("controller", [str(bindir / "controller"), *_ros_args(
         "controller", args.namespace, [config_file("agno_controller", "controller.yaml")],
-        {"use_sim_time": True, "reference_timeout": pairing_timeout}, {})]))
+        {"use_sim_time": True, "reference_timeout": pairing_timeout, "queue_depth": queue_depth}, {})]))
     children.append(Child("plant_sim", [str(bindir / "plant_sim"), *_ros_args(
         "plant_sim", args.namespace, [config_file("agno_sim_node", "plant_sim.yaml")], sim_overrides, {})]))
     return children

@@ -54,7 +54,7 @@ from collections.abc import Callable
 
 import numpy as np
 from agno_estimator.conversions import control_to_input, stamp_to_ns
-from agno_estimator.parameters import ParameterSpec, ParameterTable
+from agno_estimator.parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable, with_depth
 from agno_estimator.runtime import run
 from agno_msgs_free_pkg.scenarios import Scenario, load_scenario
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -107,6 +107,7 @@ SPECS = (
     ParameterSpec("truth_subscribers", 0, "lockstep: hold the first step until wrench/truth has this many "
                   "matched subscriptions (a scoring monitor must not miss the start)", range=(0, 1000),
                   read_only=True),
+    QUEUE_DEPTH,
     ParameterSpec("odom_subscribers", 0, "lockstep: hold the first step until odom has this many matched "
                   "subscriptions (estimators outside the lockstep chain, a recorder, must not miss the start)",
                   range=(0, 1000), read_only=True),
@@ -119,6 +120,7 @@ def build_config(values: dict, load: Callable[[str], Scenario] = load_scenario) 
     path = values.pop("scenario_file")
     if path:
         values["scenario"] = load(path)
+    values.pop("queue_depth", None)  # a QoS setting of the node, not of the simulation
     return SimConfig(**values)
 
 
@@ -153,20 +155,20 @@ class PlantSimNode(Node):
         self._diag_prev = (self._published_ns, 0, 0)  # wall ns, sim ns, missed steps
         self._odom_msg = self._clock_msg = self._truth_msg = None
 
-        self._pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
-        self._pub_odom = self.create_publisher(Odometry, "odom", STATE_QOS,
-                                               event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
-        self._pub_truth = self.create_publisher(WrenchStamped, "wrench/truth", STATE_QOS,
-                                                event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
-        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-
         # scenario_file is read-only: read the file once; live changes of other parameters reuse it.
         load = functools.lru_cache(maxsize=1)(load_scenario)
         self.parameters = ParameterTable(self, SPECS, lambda values: build_config(values, load), self._apply)
         self.lockstep = self.runner.config.lockstep
+        qos = with_depth(STATE_QOS, self.get_parameter("queue_depth").value)
+        self._pub_clock = self.create_publisher(ClockMsg, "/clock", CLOCK_QOS)
+        self._pub_odom = self.create_publisher(Odometry, "odom", qos,
+                                               event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
+        self._pub_truth = self.create_publisher(WrenchStamped, "wrench/truth", qos,
+                                                event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
+        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         for j in UAVS:
             self.create_subscription(WrenchStamped, f"uav{j}/command",
-                                     lambda msg, j=j: self._on_command(j, msg), STATE_QOS)
+                                     lambda msg, j=j: self._on_command(j, msg), qos)
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
         self._configure_timers()
         self._publish_sample()
