@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -229,6 +230,19 @@ def test_lockstep_waits_for_both_commands_of_the_current_stamp_and_republishes()
         assert max(peer.stamps()) == STEP_NS and sim.step_index == 1
 
 
+def test_start_hold_keeps_resending_step_0_after_its_readers_matched():
+    """With odom_subscribers and start_hold, step 0 is answered at once but left only start_hold s after the
+    readers matched, re-sent meanwhile (a reader whose side of the match came later gets it)."""
+    with ros_context() as (context, executor):
+        peer = Peer(context, executor, answer=lambda stamp, msg: HOVER)
+        sim = start(context, executor, republish_period=0.05, odom_subscribers=1, start_hold=0.4)
+        assert spin_until(executor, lambda: peer.answers)  # step 0 answered by the test's controller
+        answered = time.monotonic()
+        assert spin_until(executor, lambda: sim.step_index >= 1)
+        assert time.monotonic() - answered >= 0.4 - 0.06  # held ~start_hold (minus one re-send period)
+        assert peer.stamps().count(0) >= 5  # 0.4 s of re-sends at 0.05 s
+
+
 def test_non_finite_command_is_refused_and_the_previous_command_kept():
     push = HOVER * 1.01
     with ros_context() as (context, executor):
@@ -356,11 +370,11 @@ def test_parameters_declared_once_with_descriptions_and_ranges():
         names = [s.name for s in SPECS]
         assert names == ["scenario", "scenario_file", "noise", "seed", "rate", "lockstep", "real_time_factor",
                          "duration", "substeps", "republish_period", "truth_subscribers", "queue_depth",
-                         "odom_subscribers"]
+                         "start_hold", "odom_subscribers"]
         for spec in SPECS:
             desc = sim.describe_parameter(spec.name)
             read_only = {"scenario", "scenario_file", "seed", "lockstep", "truth_subscribers", "odom_subscribers",
-                         "queue_depth"}
+                         "queue_depth", "start_hold"}
             assert desc.description and desc.read_only == (spec.name in read_only)
             assert sim.get_parameter(spec.name).value == spec.default
         assert sim.describe_parameter("rate").floating_point_range[0].to_value == 10000.0

@@ -46,6 +46,7 @@ from agno_msgs_free_pkg.scenarios import SCENARIOS
 GRACE_S = 5.0  # s per stop signal before the next, stronger one
 GRAPH_TIMEOUT_S = 30.0  # s to wait for the nodes to discover each other before starting the simulator
 SETTLE_S = 2.0  # s between a connected graph and the simulator's start (endpoint matching completes)
+START_HOLD_S = 1.0  # s the simulator holds and re-sends step 0 once its readers matched (their side may lag)
 DRAIN_S = 3.0  # s without a new sample after which the end-of-run drain gives up
 DDS_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")  # Fast DDS 2.x, 3.x
 
@@ -118,7 +119,7 @@ def plan(args: argparse.Namespace) -> list[Child]:
                      # every odometry reader: a non-driver estimator or the recorder missing step 0 would
                      # start from step 1 (DDS discovery of the simulator can lag here)
                      "odom_subscribers": len(args.estimators) + 1 + (args.record is not None),
-                     "queue_depth": queue_depth}
+                     "start_hold": START_HOLD_S if args.lockstep else 0.0, "queue_depth": queue_depth}
     if args.duration is not None:
         sim_overrides["duration"] = float(args.duration)
     if args.scenario_file is not None:

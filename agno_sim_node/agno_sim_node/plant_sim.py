@@ -108,6 +108,9 @@ SPECS = (
                   "matched subscriptions (a scoring monitor must not miss the start)", range=(0, 1000),
                   read_only=True),
     QUEUE_DEPTH,
+    ParameterSpec("start_hold", 0.0, "lockstep: wall seconds step 0 is held (and re-sent every republish_period) "
+                  "after its expected readers matched, so readers that match later still get it",
+                  range=(0.0, 60.0), read_only=True),
     ParameterSpec("odom_subscribers", 0, "lockstep: hold the first step until odom has this many matched "
                   "subscriptions (estimators outside the lockstep chain, a recorder, must not miss the start)",
                   range=(0, 1000), read_only=True),
@@ -154,6 +157,7 @@ class PlantSimNode(Node):
         self._published_ns = self._steady.now().nanoseconds
         self._diag_prev = (self._published_ns, 0, 0)  # wall ns, sim ns, missed steps
         self._odom_msg = self._clock_msg = self._truth_msg = None
+        self._readers_since: int | None = None  # steady ns at which step 0 had its expected readers
 
         # scenario_file is read-only: read the file once; live changes of other parameters reuse it.
         load = functools.lru_cache(maxsize=1)(load_scenario)
@@ -278,11 +282,24 @@ class PlantSimNode(Node):
             self._held[j], self._held_stamp[j] = command, stamp
         self._pending[j] = command
         if self.lockstep and all(self._pending[i] is not None for i in UAVS):
-            config = self.runner.config
-            if self.runner.k == 0 and (self._pub_truth.get_subscription_count() < config.truth_subscribers
-                                       or self._pub_odom.get_subscription_count() < config.odom_subscribers):
+            if self.runner.k == 0 and not self._may_start():
                 return  # re-sends continue; the controller's re-sent answers retry this
             self._advance(np.concatenate([self._pending[i] for i in UAVS]))
+
+    def _may_start(self) -> bool:
+        """Lockstep step 0 may be left: odom and wrench/truth have their expected readers, and ``start_hold`` s
+        (wall) have passed since (step 0 is re-sent meanwhile): a writer sees a match before the reader does,
+        and a volatile reader drops what came before its side of the match (measured: an estimator process
+        missed steps 0-2 of a launch although the count was reached)."""
+        config = self.runner.config
+        if (self._pub_truth.get_subscription_count() < config.truth_subscribers
+                or self._pub_odom.get_subscription_count() < config.odom_subscribers):
+            self._readers_since = None
+            return False
+        now = self._steady.now().nanoseconds
+        if self._readers_since is None:
+            self._readers_since = now
+        return now - self._readers_since >= config.start_hold * NS_PER_S
 
     def _advance(self, u_q: np.ndarray) -> None:
         self._pending = dict.fromkeys(UAVS)

@@ -50,6 +50,7 @@ class SimConfig:
     republish_period: float = 0.5
     truth_subscribers: int = 0
     odom_subscribers: int = 0
+    start_hold: float = 0.0
     noise_model: MeasurementNoise = field(default_factory=MeasurementNoise)
 
     def __post_init__(self) -> None:
@@ -70,6 +71,8 @@ class SimConfig:
         if not (math.isfinite(self.duration) and 0 <= self.duration <= base.duration):
             raise ValueError(f"duration must be in [0, {base.duration:g}] s (0 = the scenario's "
                              f"{base.duration:g} s) for scenario {base.name!r}, got {self.duration}")
+        if not (math.isfinite(self.start_hold) and self.start_hold >= 0):
+            raise ValueError(f"start_hold must be finite and >= 0 s, got {self.start_hold}")
         if not (math.isfinite(self.republish_period) and self.republish_period >= 0):
             raise ValueError(f"republish_period must be finite and >= 0 s (0 = never), got {self.republish_period}")
         if self.seed < 0:
