@@ -13,6 +13,8 @@ Subprocesses started by tests inherit all of this through os.environ.
 
 import os
 
+from agno_sim_node.launcher import dds_profile  # no rclpy import: DDS settings are still free to change
+
 
 def _session_domain_id() -> int:
     override = os.environ.get("AGNO_TEST_DOMAIN_ID", "").strip()
@@ -27,7 +29,4 @@ def _session_domain_id() -> int:
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ["ROS_DOMAIN_ID"] = str(_session_domain_id())
 os.environ["MPLBACKEND"] = "Agg"
-if not (os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE")):
-    _profile = os.path.join(os.path.dirname(__file__), "..", "agno_sim_node", "config", "fastdds_discovery.xml")
-    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = os.path.abspath(
-        _profile)
+os.environ.update(dds_profile(os.environ))

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 from agno_controller.admittance_node import SPECS, AdmittanceNode
-from agno_controller.node_support import STATE_QOS
+from agno_estimator.runtime import STATE_QOS
 from agno_msgs_free_pkg.admittance import AdmittanceConfig, AdmittanceFilter
 from agno_msgs_free_pkg.model import pose_twist_from_eta
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus

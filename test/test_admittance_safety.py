@@ -19,7 +19,7 @@ import math
 import numpy as np
 import pytest
 from agno_controller.admittance_node import AdmittanceNode
-from agno_controller.node_support import STATE_QOS
+from agno_estimator.runtime import STATE_QOS
 from agno_msgs_free_pkg.admittance import CHANNELS, AdmittanceConfig, AdmittanceFilter, stopping_speed
 from agno_msgs_free_pkg.control import Reference
 from geometry_msgs.msg import WrenchStamped

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from agno_controller.controller_node import SPECS, ControllerNode
-from agno_controller.node_support import STATE_QOS
+from agno_estimator.runtime import STATE_QOS
 from agno_msgs_free_pkg.allocation import ControlAllocator, RotorLimits
 from agno_msgs_free_pkg.control import AttitudeGains, FlightController, PositionGains, Reference
 from agno_msgs_free_pkg.model import VehicleParams, pose_twist_from_eta

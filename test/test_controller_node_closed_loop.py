@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from agno_controller.admittance_node import AdmittanceNode
 from agno_controller.controller_node import ControllerNode
-from agno_controller.node_support import STATE_QOS
+from agno_estimator.runtime import STATE_QOS
 from agno_msgs_free_pkg.control import wrap_angle
 from agno_msgs_free_pkg.estimators import make_estimator
 from agno_msgs_free_pkg.model import VehicleParams, rotation_from_quaternion, rotation_matrix

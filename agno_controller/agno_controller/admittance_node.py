@@ -1,6 +1,6 @@
 """``admittance`` node: the wrench estimate moves the compliant reference (core AdmittanceFilter, eq. 40).
 
-Topics (relative; all state topics reliable, keep-last 10, volatile: see ``node_support.STATE_QOS``):
+Topics (relative; all state topics reliable, keep-last 10, volatile: see ``agno_estimator.runtime.STATE_QOS``):
 
 * sub ``wrench_estimate`` geometry_msgs/WrenchStamped, frame "world": force (N, world) and torque (N m,
   world); the filter uses [f_x, f_y, f_z, m_z]. The launcher remaps it to the driving estimator's topic.
@@ -35,8 +35,8 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from agno_estimator.parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable, with_depth
-from agno_estimator.runtime import run
+from agno_estimator.parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable
+from agno_estimator.runtime import STATE_QOS, run, with_depth
 from agno_msgs_free_pkg.admittance import AdmittanceConfig, AdmittanceFilter
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -54,7 +54,7 @@ from .conversions import (
     trajectory_from_reference,
     wrench_channels_from_msg,
 )
-from .node_support import DIAGNOSTICS_PERIOD, STATE_QOS, steady_clock
+from .node_support import DIAGNOSTICS_PERIOD, steady_clock
 
 NODE_NAME = "admittance"
 MAX_EARLY_ESTIMATES = 100

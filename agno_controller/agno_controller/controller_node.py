@@ -1,6 +1,6 @@
 """``controller`` node: flight control + allocation (core FlightController, ControlAllocator).
 
-Topics (relative; state topics reliable, keep-last 10, volatile: see ``node_support.STATE_QOS``):
+Topics (relative; state topics reliable, keep-last 10, volatile: see ``agno_estimator.runtime.STATE_QOS``):
 
 * sub ``odom`` nav_msgs/Odometry (pose in world, twist in base_link; ``conversions.odometry_to_state``,
   i.e. agno_estimator's; non-finite or non-unit-quaternion odometry is dropped and counted).
@@ -33,8 +33,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from agno_estimator.parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable, with_depth
-from agno_estimator.runtime import run
+from agno_estimator.parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable
+from agno_estimator.runtime import STATE_QOS, run, with_depth
 from agno_msgs_free_pkg.allocation import ControlAllocator, RotorLimits
 from agno_msgs_free_pkg.control import AttitudeGains, FlightController, PositionGains, Reference
 from agno_msgs_free_pkg.model import VehicleParams
@@ -53,7 +53,7 @@ from .conversions import (
     reference_from_trajectory,
     stamp_to_seconds,
 )
-from .node_support import DIAGNOSTICS_PERIOD, STATE_QOS, steady_clock
+from .node_support import DIAGNOSTICS_PERIOD, steady_clock
 
 NODE_NAME = "controller"
 _P, _A, _W = PositionGains(), AttitudeGains(), ControlAllocator().weights

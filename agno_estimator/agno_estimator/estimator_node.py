@@ -86,7 +86,6 @@ from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .conversions import (
     BODY_FRAME,
@@ -99,11 +98,9 @@ from .conversions import (
     odometry_covariance_problem,
     odometry_to_state,
 )
-from .parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable, with_depth
-from .runtime import run
+from .parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable
+from .runtime import STATE_QOS, run, with_depth
 
-STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
-                       durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS_PERIOD = 1.0  # s, wall
 LOG_THROTTLE = 1.0  # s (wall) between repeated warnings of one kind
 # Refused messages per stream and kind (screening.RejectedInput.kind; "refused" for another ValueError); their sum is

@@ -20,7 +20,6 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
 
 Config = TypeVar("Config")
 
@@ -118,8 +117,3 @@ QUEUE_DEPTH = ParameterSpec(
     "behind the loop: a full history drops the oldest sample, on the publisher's side as on the reader's",
     range=(1, 100000), read_only=True)
 """The one queue_depth parameter of every node."""
-
-
-def with_depth(qos: QoSProfile, depth: int) -> QoSProfile:
-    """``qos`` with keep-last ``depth``."""
-    return QoSProfile(reliability=qos.reliability, history=qos.history, depth=depth, durability=qos.durability)

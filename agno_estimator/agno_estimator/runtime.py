@@ -21,6 +21,20 @@ import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+                       durability=DurabilityPolicy.VOLATILE)
+"""Every node's state topics (odom, control, wrench estimates and truth, reference, commands): reliable, because
+the lockstep loop must reproduce the offline run sample for sample and a dropped sample would change (or stall) it;
+keep-last 10 by default (each node's ``queue_depth`` parameter: :func:`with_depth`), enough for short bursts while
+bounding memory and latency; volatile, since an old state sample is useless to a late joiner (it would look like
+time going backwards). A best-effort publisher does not match these subscriptions, by design."""
+
+
+def with_depth(qos: QoSProfile, depth: int) -> QoSProfile:
+    """``qos`` with keep-last ``depth``."""
+    return QoSProfile(reliability=qos.reliability, history=qos.history, depth=depth, durability=qos.durability)
 
 
 def make_executor(context=None) -> Executor:
@@ -66,12 +80,17 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None, name: str 
         else:
             raise
     finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        teardown(executor, node)
     return status
+
+
+def teardown(executor: Executor | None, node: Node | None) -> None:
+    """Shut the executor down, destroy the node, shut rclpy's default context down (each may be None)."""
+    if executor is not None:
+        executor.shutdown()
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown()
 
 
 def _params_files(args: list[str] | None) -> str:

@@ -132,6 +132,7 @@ def _spin(make_node, ros_args: list[str], done, finish) -> int:
     """rclpy.init with our own SIGINT/SIGTERM handling (the node must get to close its bag), spin until done()
     or a signal, then finish(node, executor)."""
     import rclpy
+    from agno_estimator.runtime import teardown
     from rclpy.executors import SingleThreadedExecutor
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -148,11 +149,7 @@ def _spin(make_node, ros_args: list[str], done, finish) -> int:
             executor.spin_once(timeout_sec=0.05)
         finish(node, executor)
     finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        teardown(executor, node)
     return 0
 
 

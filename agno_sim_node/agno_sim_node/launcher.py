@@ -71,6 +71,14 @@ def config_file(package: str, name: str) -> Path:
     return path
 
 
+def dds_profile(env) -> dict[str, str]:
+    """The variables that give a process agno's Fast DDS profile (config/fastdds_discovery.xml: faster participant
+    discovery), or {} if ``env`` already names a profile (the user's wins)."""
+    if any(env.get(var) for var in DDS_PROFILE_VARS):
+        return {}
+    return dict.fromkeys(DDS_PROFILE_VARS, str(config_file("agno_sim_node", "fastdds_discovery.xml")))
+
+
 @dataclass
 class Child:
     name: str
@@ -303,11 +311,9 @@ def main(argv: list[str] | None = None) -> int:
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE=env["ROS_AUTOMATIC_DISCOVERY_RANGE"])
-    # Faster participant discovery (see config/fastdds_discovery.xml), unless the user brings a profile.
-    if not any(env.get(var) for var in DDS_PROFILE_VARS):
-        profile = str(config_file("agno_sim_node", "fastdds_discovery.xml"))
-        env.update(dict.fromkeys(DDS_PROFILE_VARS, profile))
-        os.environ.update(dict.fromkeys(DDS_PROFILE_VARS, profile))
+    profile = dds_profile(env)
+    env.update(profile)
+    os.environ.update(profile)
     env["PYTHONUNBUFFERED"] = "1"
     env["AGNO_EXECUTOR"] = args.executor
     children = plan(args)

@@ -54,8 +54,8 @@ from collections.abc import Callable
 
 import numpy as np
 from agno_estimator.conversions import control_to_input, stamp_to_ns
-from agno_estimator.parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable, with_depth
-from agno_estimator.runtime import run
+from agno_estimator.parameters import QUEUE_DEPTH, ParameterSpec, ParameterTable
+from agno_estimator.runtime import STATE_QOS, run, with_depth
 from agno_msgs_free_pkg.scenarios import Scenario, load_scenario
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
@@ -75,8 +75,6 @@ from .conversions import (
 )
 from .runner import NS_PER_S, PlantRunner, SimConfig
 
-STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
-                       durability=DurabilityPolicy.VOLATILE)
 CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
                        durability=DurabilityPolicy.VOLATILE)
 UAVS = (1, 2)

@@ -15,11 +15,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+from agno_sim_node.launcher import dds_profile
 
-REPO = Path(__file__).resolve().parents[2]
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))
-os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(REPO / "agno_sim_node/config/fastdds_discovery.xml"))
+os.environ.update(dds_profile(os.environ))
 os.environ["PYTHONUNBUFFERED"] = "1"
 import rclpy  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
