@@ -77,7 +77,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from agno_msgs_free_pkg.estimators import AgnoConfig, EkfConfig, available_estimators, make_estimator
-from agno_msgs_free_pkg.model import SingularAttitudeError, VehicleParams
+from agno_msgs_free_pkg.model import SingularAttitudeError, VehicleParams, hover_input
 from agno_msgs_free_pkg.pairing import Pair, StampPairing
 from agno_msgs_free_pkg.screening import InputLimits, RejectedInput, SampleTiming, StampRate
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -278,7 +278,7 @@ class EstimatorNode(Node):
 
     def _setup(self, default_estimator: str, vehicle: VehicleParams) -> None:
         self._vehicle = vehicle
-        self._hover = (vehicle.mass * vehicle.g, 0.0, 0.0, 0.0)
+        self._hover = tuple(hover_input(vehicle).tolist())
         self._settings: EstimatorSettings | None = None
         self._estimator = None
         self._pairing: StampPairing | None = None

@@ -219,6 +219,12 @@ def gravity_vector(params: VehicleParams) -> np.ndarray:
     return np.array([0.0, 0.0, params.mass * params.g, 0.0, 0.0, 0.0])
 
 
+def hover_input(params: VehicleParams) -> np.ndarray:
+    """u = [T, tau] = [m g, 0, 0, 0] (N along body z, N m body): the total input that holds the level carrier at
+    rest; what the loop and the estimators assume before any control is known."""
+    return np.array([params.mass * params.g, 0.0, 0.0, 0.0])
+
+
 def input_matrix(eta: np.ndarray) -> np.ndarray:
     """A(eta) = [[-R e3, 0], [0, -Theta^T]] for u = [T, tau_body] (erratum 5), 6x4."""
     xi = eta[3:]

@@ -27,7 +27,7 @@ from .control import FlightController
 from .estimators import make_estimator
 from .faults import EstimatorLinks, FaultConfig
 from .metrics import world_channels
-from .model import VehicleParams
+from .model import VehicleParams, hover_input
 from .plant import PlantState, RigidBodyPlant
 from .scenarios import MeasurementNoise, Scenario
 
@@ -119,7 +119,7 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
              ("truth", 6), ("truth_world", 4))}
     est = {name: np.zeros((steps, 6)) for name in names}
     cost = dict.fromkeys(names, 0.0)
-    u = np.array([params.mass * params.g, 0.0, 0.0, 0.0])
+    u = hover_input(params)
     links = None if faults is None else EstimatorLinks(faults, fault_rng, bank, u, dt)
     for k in range(steps):
         t = k * dt

@@ -33,7 +33,7 @@ from agno_msgs_free_pkg.cli import results, write_outputs
 from agno_msgs_free_pkg.estimators import available_estimators
 from agno_msgs_free_pkg.evaluation import evaluate, read_log
 from agno_msgs_free_pkg.metrics import format_table
-from agno_msgs_free_pkg.model import VehicleParams
+from agno_msgs_free_pkg.model import VehicleParams, hover_input
 from rosbags.rosbag2 import Reader
 
 from .bagfile import reindex
@@ -68,13 +68,13 @@ def read_bag_run(path: Path, odom: str | None = None, control: str | None = None
         topics = {"odom": _topic(connections, odom, ODOMETRY, None, "odom", True),
                   "control": _topic(connections, control, WRENCH, "/control", "control", True),
                   "truth": _topic(connections, truth, WRENCH, "/wrench/truth", "truth", False)}
-        data: dict[str, list[bytes]] = {role: [] for role, topic in topics.items() if topic is not None}
         role_of = {topic: role for role, topic in topics.items() if topic is not None}
+        data: dict[str, list[bytes]] = {role: [] for role in role_of.values()}
         chosen = [c for c in connections if c.topic in role_of]
         for conn, _, raw in reader.messages(chosen):
             data[role_of[conn.topic]].append(raw)
-    run, refused = recorded_run(data["odom"], data["control"], data.get("truth"),
-                                (vehicle.mass * vehicle.g, 0.0, 0.0, 0.0), name=path.name)
+    run, refused = recorded_run(data["odom"], data["control"], data.get("truth"), hover_input(vehicle),
+                                name=path.name)
     return run, topics, refused
 
 

@@ -109,9 +109,9 @@ class CheckpointWriter(Writer):
             self.storage = storage
 
 
-def _cut_mcap(path: Path) -> int:
+def _cut_mcap(path: Path) -> None:
     """Make a killed recorder's MCAP file end cleanly: keep every complete record of the data section, drop a
-    trailing partial one, end with a bare footer. Returns the number of bytes cut (0: the file was complete)."""
+    trailing partial one, end with a bare footer (a file that already ends in a footer is left as it is)."""
     size = path.stat().st_size
     with path.open("r+b") as bio:
         if bio.read(8) != MCAP_MAGIC:
@@ -120,7 +120,7 @@ def _cut_mcap(path: Path) -> int:
             bio.seek(size - 37)
             tail = bio.read(37)
             if tail[0] == _FOOTER_OP and tail[-8:] == MCAP_MAGIC:
-                return 0
+                return
         pos = 8
         while pos + 9 <= size:
             bio.seek(pos)
@@ -131,7 +131,6 @@ def _cut_mcap(path: Path) -> int:
         bio.seek(pos)
         bio.truncate()
         _write_bare_footer(bio)
-        return size - pos
 
 
 def reindex(path: Path | str) -> dict[str, int]:

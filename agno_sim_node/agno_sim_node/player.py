@@ -70,8 +70,7 @@ class BagPlayer(Node):
         self.loops = 0
         self._next = 0
         self._start: float | None = None  # wall (monotonic) time of message 0, once started
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._timer = self.create_timer(0.0 if fast else 0.001, self._tick, clock=self._steady)
+        self.create_timer(0.0 if fast else 0.001, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     @property
     def finished(self) -> bool:

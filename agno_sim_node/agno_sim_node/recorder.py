@@ -80,11 +80,6 @@ class BagRecorder(Node):
                 self._subscribe(name, msgtype, [])
         self.discover()
 
-    @property
-    def topics(self) -> list[str]:
-        """Topics being recorded."""
-        return sorted(self._topics)
-
     def discover(self) -> None:
         """Subscribe to wanted topics that have appeared in the graph (and adapt blind subscriptions)."""
         self._adapt_blind()

@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from agno_msgs_free_pkg.model import VehicleParams
+from agno_msgs_free_pkg.model import VehicleParams, hover_input
 from agno_msgs_free_pkg.plant import RigidBodyPlant
 from agno_msgs_free_pkg.scenarios import MeasurementNoise, Scenario, get_scenario
 from agno_msgs_free_pkg.simulation import MeasuredPlant
@@ -122,7 +122,7 @@ class PlantRunner:
         self.loop = MeasuredPlant(config.scenario_model(), params, noise, np.random.default_rng(config.seed),
                                   config.substeps)
         self.plant = self.loop.plant
-        self.hover = self.plant.allocator.allocate(np.array([params.mass * params.g, 0.0, 0.0, 0.0]))
+        self.hover = self.plant.allocator.allocate(hover_input(params))
         self.k = 0
         self._base_k, self._base_ns = 0, 0
         self.saturation_events = 0
