@@ -43,7 +43,10 @@ COMPONENTS: dict[str, tuple[str, ...]] = {
 @dataclass(frozen=True)
 class RecordedRun:
     """Logged samples of one run (see the module docstring); validated on construction (ValueError naming the
-    field and the first bad row)."""
+    field and the first bad row). Samples are kept as logged: a non-finite state or input, a repeated or backward
+    stamp is screened by :func:`evaluate` as the estimator node screens it, not refused here. ``phases``: flight phases (start s, end s, label in FLIGHT_PHASES), covering the
+    run where known; ``sources``: (role, description) of where each stream came from (e.g. ("odometry",
+    "vehicle_odometry, timestamp_sample")), printed by eval."""
 
     t: np.ndarray
     eta: np.ndarray
@@ -51,6 +54,8 @@ class RecordedRun:
     u: np.ndarray
     truth: np.ndarray | None = None
     name: str = "recorded"
+    phases: tuple[tuple[float, float, str], ...] = ()
+    sources: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         n = np.shape(self.t)[0] if np.ndim(self.t) == 1 else -1
@@ -64,19 +69,32 @@ class RecordedRun:
             expected = (n,) if width is None else (n, width)
             if value.shape != expected:
                 raise ValueError(f"{self.name}: {field} must have shape {expected}, got {value.shape}")
-            bad = ~np.isfinite(value).reshape(n, -1).all(axis=1)
-            if bad.any():
-                raise ValueError(f"{self.name}: {field} is not finite at row {int(np.argmax(bad))}")
+            if field in ("t", "truth"):
+                bad = ~np.isfinite(value).reshape(n, -1).all(axis=1)
+                if bad.any():
+                    raise ValueError(f"{self.name}: {field} is not finite at row {int(np.argmax(bad))}")
             object.__setattr__(self, field, value)
-        steps = np.diff(self.t)
-        if (steps <= 0).any():
-            row = int(np.argmax(steps <= 0)) + 1
-            raise ValueError(f"{self.name}: t must increase strictly; t[{row}] = {self.t[row]!r} after "
-                             f"{self.t[row - 1]!r}")
 
     @property
     def duration(self) -> float:
-        return float(self.t[-1] - self.t[0])
+        return float(np.max(self.t) - np.min(self.t))
+
+
+FLIGHT_PHASES = ("disarmed", "on_ground", "airborne")
+"""Labels of RecordedRun.phases: disarmed (motors off), on_ground (armed, resting on the ground: the estimate is
+the support force, not an external wrench), airborne."""
+
+
+@dataclass(frozen=True)
+class FlightLog:
+    """A flight log read for evaluation: the samples (``run``, with phases and sources), the vehicle the log
+    describes (the preset given, with what the log's parameters say of its rotors and thrust model applied), and
+    ``flag_phases``: the phases by the log's own flags alone (arming and land detector), to compare with
+    run.phases (which also checks thrust and height, since a land detector lags)."""
+
+    run: RecordedRun
+    vehicle: object
+    flag_phases: tuple[tuple[float, float, str], ...] = ()
 
 
 def inputs_applied(t: np.ndarray, control_t: np.ndarray, control_u: np.ndarray, hover: Sequence[float]) -> np.ndarray:
