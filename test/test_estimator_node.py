@@ -361,13 +361,13 @@ def test_presets_keep_their_values_and_only_the_chosen_estimators_options_are_pa
         ekf = EstimatorNode(context=context, default_estimator="ekf",
                             parameter_overrides=[Parameter("q_wrench", value=[7.0]), Parameter("k0", value=3.0)])
         assert literal.get_parameter("kappa_rate_compensation").value is False
-        assert literal._estimator.config == make_estimator("agno_literal").config
+        assert literal._screen.estimator.config == make_estimator("agno_literal").config
         assert list(tuned.get_parameter("bandwidth").value) == []
         preset = make_estimator("agno_tuned").config
-        assert tuned._estimator.config.bandwidth == preset.bandwidth  # the preset's, not "none"
-        assert tuned._estimator.config.output_filter == (2.0,) * 6
+        assert tuned._screen.estimator.config.bandwidth == preset.bandwidth  # the preset's, not "none"
+        assert tuned._screen.estimator.config.output_filter == (2.0,) * 6
         assert dict(ekf.settings.options) == {"q_wrench": 7.0}  # k0 is not an EKF option
-        assert ekf._estimator.config == make_estimator("ekf", q_wrench=7.0).config
+        assert ekf._screen.estimator.config == make_estimator("ekf", q_wrench=7.0).config
         (result,) = ekf.set_parameters([Parameter("q_wrench", value=[1.0, 2.0])])
         assert not result.successful and "EkfConfig.q_wrench must be 6 values (or one)" in result.reason
     names = [s.name for s in parameter_specs()]

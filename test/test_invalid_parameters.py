@@ -29,8 +29,8 @@ OUT_OF_RANGE, WRONG_TYPE = "out of range", "type"  # rclpy's own refusals (decla
 
 # node kind -> (constructor, start-up overrides every instance gets, the table and core object to compare)
 NODES = {
-    "estimator (agno)": (EstimatorNode, [], lambda n: (n.settings, n._estimator)),
-    "estimator (ekf)": (EstimatorNode, [("estimator", "ekf")], lambda n: (n.settings, n._estimator)),
+    "estimator (agno)": (EstimatorNode, [], lambda n: (n.settings, n._screen.estimator)),
+    "estimator (ekf)": (EstimatorNode, [("estimator", "ekf")], lambda n: (n.settings, n._screen.estimator)),
     "admittance": (AdmittanceNode, [("start_pose", [0.0, 0.0, 1.0, 0.0]), ("workspace", [1.0, 1.0, 0.5])],
                    lambda n: (n.settings, n.filter, n.filter.config)),
     "controller": (ControllerNode, [], lambda n: (n.settings, n.controller)),

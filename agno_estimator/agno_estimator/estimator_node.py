@@ -91,16 +91,15 @@ from agno_msgs_free_pkg.estimators import AgnoConfig, EkfConfig, available_estim
 from agno_msgs_free_pkg.estimators.agno import AGNO_BOUNDS
 from agno_msgs_free_pkg.estimators.ekf import VARIANCE_BOUND
 from agno_msgs_free_pkg.model import SingularAttitudeError, hover_input
+from agno_msgs_free_pkg.online import ScreenedEstimator
 from agno_msgs_free_pkg.pairing import TIMEOUT_BOUND, Pair, StampPairing
 from agno_msgs_free_pkg.screening import (
     TIMING_BOUNDS,
     InputLimits,
-    MotionGate,
     RejectedInput,
     SampleTiming,
     StampRate,
     StreamClock,
-    WrenchBounds,
 )
 from agno_msgs_free_pkg.vehicles import CONTROL_SOURCES, RotorInput, Vehicle, available_vehicles, cached_vehicle
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -386,14 +385,11 @@ class EstimatorNode(GuardedNode):
 
     def _setup(self, default_estimator: str) -> None:
         self._settings: EstimatorSettings | None = None
-        self._estimator = None
+        self._screen: ScreenedEstimator | None = None  # the estimator behind the core's screening rules
         self._pairing: StampPairing | None = None
         self._pending_timer = None
         self._timer_running = False  # the pending timer (released samples waiting for their control)
         self._stream: StreamClock | None = None  # the odometry stream's time rule (newest accepted stamp)
-        self._motion = MotionGate()  # plausibility and jumps of the odometry
-        self._wrench_bounds = WrenchBounds()
-        self._last_update_ns: int | None = None  # stamp of the estimator's last update (None: it is fresh)
         self.counts = dict.fromkeys((
             "odometry_received", "controls_received", "samples", "resent", "exact_pairs", "stale_pairs",
             "rejected_inputs", "duplicates_ignored", "resets", "stale_controls_dropped", "rebuilds",
@@ -413,7 +409,6 @@ class EstimatorNode(GuardedNode):
         vehicle = self.peek_parameter("vehicle", "paper_carrier")
         self._table = ParameterTable(self, parameter_specs(estimator, vehicle),
                                      build_settings, self._apply)
-        self._hover = tuple(hover_input(self._settings.vehicle.to_params()).tolist())
         name = self._settings.estimator
         depth = self.get_parameter("queue_depth").value
         qos = with_depth(STATE_QOS, depth)
@@ -438,8 +433,8 @@ class EstimatorNode(GuardedNode):
         """Take a validated config into use: rebuild the estimator if its options changed (state restarts)."""
         old, self._settings = self._settings, settings
         if not settings.same_estimator(old):
-            self._estimator = settings.make()
-            self._last_update_ns = None
+            self._screen = ScreenedEstimator(settings.make(), hover_input(settings.vehicle.to_params()), self.note,
+                                             self._reject)
             if old is not None:
                 self.counts["rebuilds"] += 1
                 self.get_logger().info(f"estimator {settings.estimator!r} rebuilt with {dict(settings.options)}, "
@@ -513,25 +508,19 @@ class EstimatorNode(GuardedNode):
         self._rate.add(key / 1e9)
         try:
             t, eta, eta_dot = odometry_to_state(msg, *self._settings.convention)
-            if self._motion.check(t, eta, eta_dot) == "jumped":
-                self.note("relocations", f"odometry at {t:.9f} s: the source moved further than a vehicle can, "
-                          "confirmed by consistent samples (a re-origin?): estimator re-initialized")
-                self._estimator.reset()
-                self._last_update_ns = None
-            sample = (t, eta, eta_dot, msg.header.stamp)
         except SingularAttitudeError as err:
-            self.note("withheld_singular_attitude", f"odometry at {key / 1e9:.9f} s: {err}; no estimate, the "
-                      "estimator holds its state")
+            self._screen.withhold_singular(key, err)
             sample = None
         except ValueError as err:
             self._reject("odometry", err)
             sample = None  # still queued, so the next sample pairs with the control it wants
         else:
+            sample = self._screen.admit(key, t, eta, eta_dot, finite_checked=True)
             problem = odometry_covariance_problem(msg)
-            if problem is not None:
+            if sample is not None and problem is not None:
                 self.note("covariance_garbage", f"{problem} (not used by the estimator: sample estimated)")
         now = time.monotonic()
-        self._pairing.add_primary(key, sample, now)
+        self._pairing.add_primary(key, None if sample is None else (sample, msg.header.stamp), now)
         self._release(now)
 
     def _on_control(self, msg: WrenchStamped) -> None:
@@ -595,79 +584,28 @@ class EstimatorNode(GuardedNode):
         self.counts["exact_pairs" if pair.exact else "stale_pairs"] += 1
         if pair.primary is None:  # refused at conversion (already counted)
             return
-        t, eta, eta_dot, stamp = pair.primary
-        timing = self._settings.timing
-        last = self._last_update_ns
-        step = timing.classify(None if last is None else (pair.stamp - last) / 1e9)
-        if step == "too_close":
-            self.note("too_close", f"odometry at {t:.9f} s is {(pair.stamp - last) / 1e9:.6f} s after the last "
-                      f"update (< {timing.min_period_fraction:g} dt): skipped")
-            return
-        if step == "gap":
-            self.note("gap_reinits", f"odometry at {t:.9f} s is {(pair.stamp - last) / 1e9:.6f} s after the last "
-                      f"update (> max_gap {timing.max_gap:g} s): estimator re-initialized")
-            self._estimator.reset()
-        if step == "update":
-            control = self._usable_control(pair, timing)
-            if control is None:
-                return
-            u, age = control
-        else:  # the estimator is fresh: this update only initializes it
-            u, age = self._hover, math.nan
+        sample, stamp = pair.primary
         start = time.perf_counter()
-        try:
-            wrench = self._estimator.update(t, eta, eta_dot, u)
-        except ValueError as err:
-            self._reject("estimate", err)
-            return
-        except ArithmeticError as err:  # an overflow or division the screening let through: state is suspect
-            wrench, why = None, f"{type(err).__name__}: {err}"
-        else:
-            why = None
+        wrench = self._screen.estimate(pair.stamp, sample, pair.secondary, self._settings.timing)
         self._update_seconds += time.perf_counter() - start
-        if wrench is None or not self._wrench_bounds.within(wrench):  # within() is False for NaN/inf too
-            kind = "out_of_range" if why is None and math.isfinite(sum(wrench.tolist())) else "non_finite"
-            shown = why or f"estimate {[float(f'{v:.6g}') for v in wrench.tolist()]}"
-            self._reject("estimate", RejectedInput(kind, f"{shown} at t={t} (eta {eta.tolist()}): not published, "
-                                                         "estimator reset"))
-            self._estimator.reset()
-            self._last_update_ns = None
+        if wrench is None:
             return
-        self._last_update_ns = pair.stamp
         self.counts["samples"] += 1
-        self._input_age = age
+        age = self._input_age = self._screen.input_age
         if not age <= self._input_age_max:  # also replaces nan
             self._input_age_max = age
+        t, eta, eta_dot = sample
         wrench, self._contact.data = self._supervisor.update(t, wrench, eta_dot)
         self._publisher.publish(fill_wrench_msg(self._out, stamp, wrench, eta[3:], self._settings.wrench_frame))
         self._contact_pub.publish(self._contact)
         self._last_out_ns = pair.stamp
 
-    def _usable_control(self, pair: Pair, timing: SampleTiming) -> tuple[Any, float] | None:
-        """(u, age s) of the pair's control if an update may use it; else None (withheld, counted, logged)."""
-        at = f"odometry at {pair.stamp / 1e9:.9f} s"
-        if pair.secondary is None:
-            self.note("withheld_no_control", f"{at}: no control received yet: estimate withheld")
-            return None
-        control_key, u = pair.secondary
-        age = (pair.stamp - control_key) / 1e9
-        if u is None:
-            self.note("withheld_rejected_control", f"{at}: its control was refused: estimate withheld")
-            return None
-        if not timing.control_usable(age):
-            self.note("withheld_stale_control", f"{at}: the latest control is {age:.6f} s old (> max_control_age "
-                      f"{timing.max_control_age:g} s): estimate withheld")
-            return None
-        return u, age
-
     def _restart(self, last: int, key: int) -> None:
         """Odometry went back in time, or jumped ahead for good (screening.StreamClock): process what is queued,
         then start the estimator and pairing afresh."""
         self._release(math.inf)
-        self._estimator.reset()
-        self._last_update_ns = None
+        self._screen.restart()
         self._pairing.reset()
-        self._motion.reset()
         self._supervisor.restart()
         if self._settings.control_source != "wrench":
             self._rotor_input.reset()
@@ -724,7 +662,7 @@ class EstimatorNode(GuardedNode):
         else:
             message = "ok" if counts["samples"] else "no odometry processed yet"
         values = {"estimator": self._settings.estimator, "wrench_frame": self._settings.wrench_frame}
-        values.update(self._estimator.diagnostics())
+        values.update(self._screen.estimator.diagnostics())
         values["us_per_step"] = 1e6 * self._update_seconds / counts["samples"] if counts["samples"] else math.nan
         detector = self._supervisor.detector
         values.update(contact=detector.contact, contact_channels=",".join(detector.active_channels) or "none",
