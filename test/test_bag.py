@@ -183,8 +183,9 @@ def test_eval_on_the_bag_equals_the_offline_closed_loop(recorded, tmp_path):
         read_bag_run(bag, control="/wrench/agno_x")
     offline = run_closed_loop(get_scenario("paper70").shortened(DURATION), ["agno", "ekf"], noise=MeasurementNoise(),
                               rng=np.random.default_rng(0))
-    np.testing.assert_allclose(run.t, offline.t, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(run.u, offline.u, rtol=0, atol=1e-12)
+    once = np.r_[True, np.diff(run.t) > 0]  # lockstep re-sends repeat a stamp (eval scores them once)
+    np.testing.assert_allclose(run.t[once], offline.t, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(run.u[once], offline.u, rtol=0, atol=1e-12)
     assert agno_bag(["eval", str(bag), "--estimators", "agno,ekf", "--out", str(tmp_path / "eval")]) == 0
     table = json.loads((tmp_path / "eval" / "metrics.json").read_text())
     expected = metrics_table(offline.truth_world, offline.estimates_world, {})

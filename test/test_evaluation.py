@@ -40,6 +40,28 @@ def test_evaluate_reproduces_the_closed_loop_estimates(closed_loop):
     assert set(result.us_per_step) == {"agno", "ekf"} and all(v > 0 for v in result.us_per_step.values())
 
 
+def test_evaluate_screens_bad_rows_as_the_node_does(closed_loop):
+    """A NaN row, a repeated stamp, a gap and a singular roll: each counted under the node's counter name, the
+    estimate held (not recomputed) on those rows, and the rows before the first fault unchanged."""
+    log = closed_loop
+    eta, eta_dot, t = log.eta_meas.copy(), log.eta_dot_meas.copy(), log.t.copy()
+    eta[20, 2] = np.nan  # refused: odometry_non_finite
+    t[40] = t[39]  # a re-send: duplicates_ignored
+    t[60:] += 0.5  # a 0.51-s step: gap_reinits (> max_gap 0.1 s)
+    eta[100:103, 3] = np.radians(88.0)  # in the ZXY singular band: withheld
+    run = RecordedRun(t, eta, eta_dot, log.u, log.truth_world)
+    result = evaluate(run, ["agno"])
+    counts, published, est = result.counts["agno"], result.published["agno"], result.estimates["agno"]
+    assert counts["odometry_non_finite"] == 1 and counts["duplicates_ignored"] == 1
+    assert counts["gap_reinits"] == 1 and counts["withheld_singular_attitude"] == 3
+    assert counts["samples"] == len(t) - 5  # every other row estimated (the gap row initializes)
+    assert not published[[20, 40, 100, 101, 102]].any() and published[[19, 21, 39, 41, 60, 99, 103]].all()
+    np.testing.assert_array_equal(est[:20], log.estimates["agno"][:20])
+    np.testing.assert_array_equal(est[20], est[19])  # held
+    np.testing.assert_array_equal(est[60], np.zeros(6))  # re-initialized over the gap: the initial estimate
+    assert np.isfinite(result.estimates_world["agno"]).all()
+
+
 def test_csv_and_npz_logs_round_trip(closed_loop, tmp_path):
     log = closed_loop
     groups = {"t": log.t, "eta": log.eta_meas, "eta_dot": log.eta_dot_meas, "u": log.u, "truth": log.truth_world}
@@ -61,15 +83,10 @@ def test_read_log_errors_name_the_file_and_the_column(closed_loop, tmp_path):
     np.savez(tmp_path / "short.npz", t=log.t, eta=log.eta_meas, u=log.u)
     with pytest.raises(ValueError, match=r"short\.npz: no array 'eta_dot'"):
         read_log(tmp_path / "short.npz")
-    eta = log.eta_meas.copy()
-    eta[7, 2] = np.nan
-    np.savez(tmp_path / "nan.npz", t=log.t, eta=eta, eta_dot=log.eta_dot_meas, u=log.u)
-    with pytest.raises(ValueError, match="eta is not finite at row 7"):
-        read_log(tmp_path / "nan.npz")
     t = log.t.copy()
-    t[5] = t[4]
+    t[5] = np.inf
     np.savez(tmp_path / "time.npz", t=t, eta=log.eta_meas, eta_dot=log.eta_dot_meas, u=log.u)
-    with pytest.raises(ValueError, match=r"t must increase strictly; t\[5\]"):
+    with pytest.raises(ValueError, match="t is not finite at row 5"):
         read_log(tmp_path / "time.npz")
     (tmp_path / "partial.csv").write_text("t,eta_x\n0,0\n0.01,0\n")
     with pytest.raises(ValueError, match=r"partial\.csv: missing column\(s\) \['eta_y'"):

@@ -171,11 +171,11 @@ def test_recorded_run_converts_like_the_node_and_counts_refused_odometry():
     odoms[3].pose.pose.orientation.w = 3.0  # not a unit quaternion: refused, as the estimator node refuses it
     truth = [truth_msg(stamp_to_ns(m.header.stamp), np.arange(6.0)) for m in odoms]
     controls = [input_to_control(m.header.stamp, [35.0 + k, 0.0, 0.0, 0.0]) for k, m in enumerate(odoms)]
-    run, refused = recorded_run([serialize_message(m) for m in odoms + odoms[:1]],  # a re-send counts once
+    run, refused = recorded_run([serialize_message(m) for m in odoms + odoms[:1]],  # kept in order: eval screens it
                                 [serialize_message(m) for m in controls], [serialize_message(m) for m in truth],
                                 (38.0, 0.0, 0.0, 0.0))
-    assert refused == {"bad_quaternion": 1}
-    kept = [m for k, m in enumerate(odoms) if k != 3]
+    assert refused == {"odometry_bad_quaternion": 1}
+    kept = [m for k, m in enumerate(odoms) if k != 3] + odoms[:1]
     for k, m in enumerate(kept):
         t, eta, eta_dot = odometry_to_state(m)
         assert run.t[k] == t
@@ -183,8 +183,9 @@ def test_recorded_run_converts_like_the_node_and_counts_refused_odometry():
         np.testing.assert_allclose(run.eta_dot[k], eta_dot, rtol=0, atol=1e-15)
     # u[k]: the control stamped at the sample before (hover first); sample 4 follows the refused 3, whose control
     # (stamped t_3) is still the one in force over (t_3, t_4].
-    np.testing.assert_array_equal(run.u[:, 0], [38.0, 35.0, 36.0, 38.0])
-    np.testing.assert_array_equal(run.truth, np.tile([0.0, 1.0, 2.0, 5.0], (4, 1)))  # [f_x, f_y, f_z, m_z] world
+    np.testing.assert_array_equal(run.u[:, 0], [38.0, 35.0, 36.0, 38.0, 38.0])
+    np.testing.assert_allclose(run.control_t, [np.nan, 7e-9, 0.01 + 7e-9, 0.03 + 7e-9, np.nan], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(run.truth, np.tile([0.0, 1.0, 2.0, 5.0], (5, 1)))  # [f_x, f_y, f_z, m_z] world
 
 
 def test_bag_qos_round_trip_and_message_classes():

@@ -41,10 +41,13 @@ def _progress_bar(stream):
 
 
 def results(log) -> dict:
-    """The metrics table of a run's log (a simulation.SimulationLog or an evaluation.EvaluationLog); without truth
-    (truth_world None) the RMSEs are null."""
+    """The metrics table of a run's log (a simulation.SimulationLog or an evaluation.EvaluationLog: over its scored
+    rows); without truth (truth_world None) the RMSEs are null."""
     if log.truth_world is not None:
-        return metrics_table(log.truth_world, log.estimates_world, log.us_per_step)
+        rows = getattr(log, "scored", None)
+        rows = slice(None) if rows is None else rows
+        return metrics_table(log.truth_world[rows], {n: e[rows] for n, e in log.estimates_world.items()},
+                             log.us_per_step)
     return {name: {"rmse": None, "us_per_step": log.us_per_step[name]} for name in log.estimates_world}
 
 

@@ -19,16 +19,20 @@ Logs from other stacks come as NPZ (arrays under these names) or CSV (one column
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .estimators import make_estimator
+from .estimators.base import WrenchEstimator
 from .metrics import CHANNELS, world_channels
-from .model import VehicleParams
+from .model import VehicleParams, hover_input
+from .online import ScreenedEstimator
+from .screening import SampleTiming, StreamClock
 
 AXES = ("x", "y", "z", "phi", "theta", "psi")
 COMPONENTS: dict[str, tuple[str, ...]] = {
@@ -44,9 +48,12 @@ COMPONENTS: dict[str, tuple[str, ...]] = {
 class RecordedRun:
     """Logged samples of one run (see the module docstring); validated on construction (ValueError naming the
     field and the first bad row). Samples are kept as logged: a non-finite state or input, a repeated or backward
-    stamp is screened by :func:`evaluate` as the estimator node screens it, not refused here. ``phases``: flight phases (start s, end s, label in FLIGHT_PHASES), covering the
-    run where known; ``sources``: (role, description) of where each stream came from (e.g. ("odometry",
-    "vehicle_odometry, timestamp_sample")), printed by eval."""
+    stamp is screened by :func:`evaluate` as the estimator node screens it, not refused here.
+
+    ``phases``: flight phases (start s, end s, label in FLIGHT_PHASES), covering the run where known; ``sources``:
+    (role, description) of where each stream came from (e.g. ("odometry", "vehicle_odometry, timestamp_sample")),
+    printed by eval; ``control_t`` (N,) s: the stamp of the control u[k] came from (nan: none yet, u is the hover
+    input), for the node's control-age rule; default: the previous row's t (the closed loop's convention)."""
 
     t: np.ndarray
     eta: np.ndarray
@@ -56,24 +63,25 @@ class RecordedRun:
     name: str = "recorded"
     phases: tuple[tuple[float, float, str], ...] = ()
     sources: tuple[tuple[str, str], ...] = ()
+    control_t: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = np.shape(self.t)[0] if np.ndim(self.t) == 1 else -1
         if n < 2:
             raise ValueError(f"{self.name}: t must be a 1-D array of at least 2 samples, got shape {np.shape(self.t)}")
-        for field, width in (("t", None), ("eta", 6), ("eta_dot", 6), ("u", 4), ("truth", 4)):
-            value = getattr(self, field)
+        for name, width in (("t", None), ("eta", 6), ("eta_dot", 6), ("u", 4), ("truth", 4), ("control_t", None)):
+            value = getattr(self, name)
             if value is None:
                 continue
             value = np.asarray(value, dtype=float)
             expected = (n,) if width is None else (n, width)
             if value.shape != expected:
-                raise ValueError(f"{self.name}: {field} must have shape {expected}, got {value.shape}")
-            if field in ("t", "truth"):
+                raise ValueError(f"{self.name}: {name} must have shape {expected}, got {value.shape}")
+            if name in ("t", "truth"):  # control_t is nan where no control was in force yet
                 bad = ~np.isfinite(value).reshape(n, -1).all(axis=1)
                 if bad.any():
-                    raise ValueError(f"{self.name}: {field} is not finite at row {int(np.argmax(bad))}")
-            object.__setattr__(self, field, value)
+                    raise ValueError(f"{self.name}: {name} is not finite at row {int(np.argmax(bad))}")
+            object.__setattr__(self, name, value)
 
     @property
     def duration(self) -> float:
@@ -97,26 +105,41 @@ class FlightLog:
     flag_phases: tuple[tuple[float, float, str], ...] = ()
 
 
+def _in_force(t: np.ndarray, control_t: np.ndarray) -> np.ndarray:
+    """Index of the latest control stamped strictly before each t (-1: none)."""
+    control_t = np.asarray(control_t, dtype=float)
+    if (np.diff(control_t) < 0).any():
+        raise ValueError("inputs_applied: control stamps must be non-decreasing")
+    return np.searchsorted(control_t, np.asarray(t, dtype=float), side="left") - 1
+
+
 def inputs_applied(t: np.ndarray, control_t: np.ndarray, control_u: np.ndarray, hover: Sequence[float]) -> np.ndarray:
     """u[k] for samples at t: the latest control stamped strictly before t_k (held over (t_{k-1}, t_k]; a control
     stamped t_k answers sample k and acts after it), or ``hover`` before the first control. control_t must be
     non-decreasing (s); control_u is (M, 4)."""
-    control_t = np.asarray(control_t, dtype=float)
     control_u = np.asarray(control_u, dtype=float).reshape(-1, 4)
-    if control_t.shape != (control_u.shape[0],):
-        raise ValueError(f"inputs_applied: {control_t.shape[0]} control stamps for {control_u.shape[0]} inputs")
-    if (np.diff(control_t) < 0).any():
-        raise ValueError("inputs_applied: control stamps must be non-decreasing")
-    index = np.searchsorted(control_t, np.asarray(t, dtype=float), side="left") - 1
+    if np.shape(control_t) != (control_u.shape[0],):
+        raise ValueError(f"inputs_applied: {np.shape(control_t)[0]} control stamps for {control_u.shape[0]} inputs")
     table = np.vstack([np.asarray(hover, dtype=float).reshape(1, 4), control_u])
-    return table[index + 1]
+    return table[_in_force(t, control_t) + 1]
+
+
+def control_stamps_applied(t: np.ndarray, control_t: np.ndarray) -> np.ndarray:
+    """The stamp (s) of the control :func:`inputs_applied` takes for each t (nan before the first control): a
+    RecordedRun's control_t."""
+    index = _in_force(t, control_t)
+    return np.where(index >= 0, np.asarray(control_t, dtype=float)[np.maximum(index, 0)], np.nan)
 
 
 @dataclass(frozen=True)
 class EvaluationLog:
-    """Result of :func:`evaluate`: the run's arrays plus every estimate ([f world, M body] and CHANNELS world),
-    and each estimator's mean update cost (us). Same attribute names as simulation.SimulationLog where they mean
-    the same, so cli.write_outputs writes both."""
+    """Result of :func:`evaluate`: the run's arrays plus every estimate ([f world, M body] and CHANNELS world) as a
+    subscriber of the node holds it (the last one published by each sample; zeros before the first),
+    ``published[name]`` (N,) bool: whether sample k got an estimate of its own, ``counts[name]``: the node's
+    counters (samples, duplicates_ignored, resets, withheld_*, gap_reinits, odometry_* / estimate_* rejections...),
+    each estimator's mean update cost (us), the run's flight phases and ``scored`` (N,) bool: the rows scored (the
+    airborne phase when the run has flight phases; every row otherwise; a re-sent sample once). Same attribute names as
+    simulation.SimulationLog where they mean the same, so cli.write_outputs writes both."""
 
     scenario: str
     t: np.ndarray
@@ -128,39 +151,129 @@ class EvaluationLog:
     estimates_world: dict[str, np.ndarray]
     us_per_step: dict[str, float]
     phases: tuple[tuple[float, float, str], ...] = ()
+    published: dict[str, np.ndarray] = field(default_factory=dict)
+    counts: dict[str, dict[str, int]] = field(default_factory=dict)
+    scored: np.ndarray | None = None
+    sources: tuple[tuple[str, str], ...] = ()
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {"t": self.t, "eta": self.eta, "eta_dot": self.eta_dot, "u": self.u}
         if self.truth_world is not None:
             out["truth_world"] = self.truth_world
+        if self.scored is not None:
+            out["scored"] = self.scored
         for name, est in self.estimates.items():
             out[f"estimate_{name}"] = est
             out[f"estimate_world_{name}"] = self.estimates_world[name]
+            if name in self.published:
+                out[f"published_{name}"] = self.published[name]
         return out
 
 
-def evaluate(run: RecordedRun, estimators: Sequence[str], params=VehicleParams(),
-             dt: float = 0.01, options: Mapping[str, Mapping] | None = None) -> EvaluationLog:
-    """Run each estimator over the recorded samples (open loop: the recorded inputs, in order). ``dt`` is the
-    estimators' nominal period (each update uses the measured stamp difference), ``options`` per estimator
-    (make_estimator keyword options). ``params``: the estimators' model, VehicleParams or a vehicles.Vehicle (its own
-    or scaled gains, as make_estimator). World channels use the recorded (measured) attitude, as the nodes do."""
+def default_timing(dt: float) -> SampleTiming:
+    """The node's defaults (max_gap 0.1 s, max_control_age 0.05 s) for a source of period dt <= 10 ms; a slower
+    source gets 10 dt and 5 dt (its samples would otherwise all be gaps or too old)."""
+    return SampleTiming(dt, max_gap=max(0.1, 10 * dt), max_control_age=max(0.05, 5 * dt))
+
+
+def nominal_period(t: np.ndarray) -> float:
+    """The median step (s) between consecutive increasing stamps: a log's sample period."""
+    steps = np.diff(np.asarray(t, dtype=float))
+    steps = steps[steps > 0]
+    if steps.size == 0:
+        raise ValueError("no two increasing stamps: cannot tell the sample period")
+    return float(np.median(steps))
+
+
+def screened_estimates(run: RecordedRun, estimator: WrenchEstimator, hover, timing: SampleTiming,
+                       max_stamp_jump: float = 5.0) -> tuple[np.ndarray, np.ndarray, dict[str, int], float]:
+    """One estimator over the run's rows in log order, under the estimator node's rules (the same core
+    StreamClock and online.ScreenedEstimator the node runs): (held estimates (N, 6), published (N,) bool, counts,
+    seconds spent). Row k's control is u[k], stamped control_t[k] (default: the previous row's t)."""
+    counts: dict[str, int] = {}
+
+    def note(counter: str, _text: str) -> None:
+        counts[counter] = counts.get(counter, 0) + 1
+
+    screen = ScreenedEstimator(estimator, hover, note)
+    stream = StreamClock(max_stamp_jump)
+    n = len(run.t)
+    keys = np.round(run.t * 1e9).astype(np.int64).tolist()
+    if run.control_t is None:
+        control_keys = [None, *keys[:-1]]
+    else:
+        control_keys = [None if not math.isfinite(c) else round(c * 1e9) for c in run.control_t.tolist()]
+    held, out, published = np.zeros(6), np.empty((n, 6)), np.zeros(n, dtype=bool)
+    seconds = 0.0
+    for k, (key, eta, eta_dot, u) in enumerate(zip(keys, run.eta, run.eta_dot, run.u)):
+        verdict = stream.classify(key)
+        if verdict == "duplicate":
+            note("duplicates_ignored", "")
+        elif verdict == "far":
+            note("odometry_far_stamp", "")
+        else:
+            if verdict in StreamClock.RESTART:
+                note("resets", "")
+                screen.restart()
+            sample = screen.admit(key, float(run.t[k]), eta, eta_dot)
+            if sample is not None:
+                control = None if control_keys[k] is None else (control_keys[k], u)
+                start = time.perf_counter()
+                wrench = screen.estimate(key, sample, control, timing)
+                seconds += time.perf_counter() - start
+                if wrench is not None:
+                    held, published[k] = wrench, True
+                    note("samples", "")
+        out[k] = held
+    return out, published, counts, seconds
+
+
+def evaluate(run: RecordedRun, estimators: Sequence[str], params=VehicleParams(), dt: float | None = None,
+             options: Mapping[str, Mapping] | None = None, timing: SampleTiming | None = None,
+             score_ground: bool = False) -> EvaluationLog:
+    """Run each estimator over the recorded samples (open loop: the recorded inputs, in log order) under the
+    estimator node's screening rules (:func:`screened_estimates`). ``dt`` is the estimators' nominal period
+    (default: the log's median step; each update uses the measured stamp difference), ``timing`` the node's
+    SampleTiming (default :func:`default_timing`), ``options`` per estimator (make_estimator keyword options).
+    ``params``: the estimators' model, VehicleParams or a vehicles.Vehicle (its own or scaled gains, as
+    make_estimator). World channels use the recorded (measured) attitude, as the nodes do. With flight phases, only
+    the airborne rows are scored (``score_ground``: every row)."""
     names = list(dict.fromkeys(estimators))
     if not names:
         raise ValueError("evaluate: no estimators given")
+    dt = nominal_period(run.t) if dt is None else dt
+    timing = default_timing(dt) if timing is None else timing
     options = options or {}
-    samples = list(zip(run.t.tolist(), run.eta, run.eta_dot, run.u))
-    estimates, world, cost = {}, {}, {}
+    body = params.to_params() if hasattr(params, "to_params") else params
+    hover = hover_input(body)
+    estimates, world, cost, published, counts = {}, {}, {}, {}, {}
+    finite_attitude = np.where(np.isfinite(run.eta[:, 3:]), run.eta[:, 3:], 0.0)
     for name in names:
         estimator = make_estimator(name, params, dt, **options.get(name, {}))
-        out = np.empty((len(samples), 6))
-        start = time.perf_counter()
-        for k, (t, eta, eta_dot, u) in enumerate(samples):
-            out[k] = estimator.update(t, eta, eta_dot, u)
-        cost[name] = 1e6 * (time.perf_counter() - start) / len(samples)
+        out, published[name], counts[name], seconds = screened_estimates(run, estimator, hover, timing)
+        cost[name] = 1e6 * seconds / max(1, counts[name].get("samples", 0))
         estimates[name] = out
-        world[name] = np.array([world_channels(e, x) for e, x in zip(out, run.eta[:, 3:])])
-    return EvaluationLog(run.name, run.t, run.eta, run.eta_dot, run.u, run.truth, estimates, world, cost)
+        world[name] = np.array([world_channels(e, x) for e, x in zip(out, finite_attitude)])
+    scored = ~repeated_stamps(run.t)  # a re-sent sample is scored once
+    if run.phases and not score_ground:
+        scored = phase_labels(run.phases, run.t) == "airborne"
+    return EvaluationLog(run.name, run.t, run.eta, run.eta_dot, run.u, run.truth, estimates, world, cost,
+                         run.phases, published, counts, scored, run.sources)
+
+
+def repeated_stamps(t: np.ndarray) -> np.ndarray:
+    """(N,) bool: the rows the node ignores as re-sends (StreamClock "duplicate": the newest stamp again)."""
+    stream = StreamClock()
+    return np.array([stream.classify(key) == "duplicate" for key in np.round(np.asarray(t) * 1e9).astype(np.int64)
+                     .tolist()], dtype=bool)
+
+
+def phase_labels(phases: Sequence[tuple[float, float, str]], t: np.ndarray) -> np.ndarray:
+    """The phase label of each time (s) ("" outside every phase); a time on a boundary belongs to the later phase."""
+    labels = np.full(np.shape(t), "", dtype=object)
+    for start, end, label in phases:
+        labels[(t >= start) & (t <= end)] = label
+    return labels
 
 
 # ---------------------------------------------------------------------------- CSV / NPZ logs

@@ -23,8 +23,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 from agno_estimator.conversions import odometry_from_state, stamp_from_ns, state_from_pose_twist
-from agno_msgs_free_pkg.evaluation import RecordedRun, inputs_applied
-from agno_msgs_free_pkg.model import euler_rate_matrix
+from agno_msgs_free_pkg.evaluation import RecordedRun, control_stamps_applied, inputs_applied
+from agno_msgs_free_pkg.model import SingularAttitudeError, euler_from_quaternion, euler_rate_matrix
 from agno_msgs_free_pkg.scenarios import MeasurementNoise
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
@@ -207,29 +207,35 @@ def decode_stamped(raw: Sequence[bytes], doubles: int, strings: int) -> tuple[np
 def recorded_run(odometry: Sequence[bytes], controls: Sequence[bytes], truth: Sequence[bytes] | None,
                  hover: Sequence[float], name: str = "bag") -> tuple[RecordedRun, dict[str, int]]:
     """A core RecordedRun from serialized (CDR) nav_msgs/Odometry, control and truth geometry_msgs/WrenchStamped
-    messages, and the odometry samples refused per reason (as the estimator node refuses them: the one
-    conversion, agno_estimator.conversions.state_from_pose_twist). u[k] = the control in force over
-    (t_{k-1}, t_k] (evaluation.inputs_applied; u = [force.z, torque] as control_to_input). Repeated stamps
-    (lockstep re-sends) count once; truth must be in frame world."""
+    messages, and the odometry samples refused at conversion, per node counter (``odometry_<kind>``: the one
+    conversion, agno_estimator.conversions.state_from_pose_twist). The odometry rows stay in bag order, re-sends
+    and stamps going back included: evaluation.evaluate screens them as the node does. A sample in the ZXY singular
+    band is kept with its pose and a nan eta_dot, so it is withheld as the node withholds it. u[k] = the control in
+    force over (t_{k-1}, t_k] (evaluation.inputs_applied; u = [force.z, torque] as control_to_input), control_t its
+    stamp. Truth must be in frame world, one per odometry stamp."""
     stamps, _, fields = decode_stamped(odometry, _ODOMETRY_DOUBLES, 2)
     pose_twist = np.hstack([fields[:, 0:7], fields[:, 43:49]]).tolist()  # covariances are not used
-    states: dict[int, tuple] = {}
+    rows: list[tuple[int, np.ndarray, np.ndarray]] = []
     refused: dict[str, int] = {}
     for stamp, values in zip(stamps.tolist(), pose_twist):
-        if stamp in states:
-            continue
         try:
-            states[stamp] = state_from_pose_twist(stamp / _NS, values)
+            _, eta, eta_dot = state_from_pose_twist(stamp / _NS, values)
+        except SingularAttitudeError:
+            px, py, pz, ox, oy, oz, ow = values[:7]
+            eta, eta_dot = np.array([px, py, pz, *euler_from_quaternion((ow, ox, oy, oz)).tolist()]), np.full(6, np.nan)
         except ValueError as err:
-            kind = getattr(err, "kind", type(err).__name__)
+            kind = f"odometry_{getattr(err, 'kind', 'refused')}"
             refused[kind] = refused.get(kind, 0) + 1
-    if not states:
-        raise ValueError(f"{name}: no usable odometry messages (refused: {refused or 'none'})")
-    keys = sorted(states)
-    t = np.array([states[s][0] for s in keys])
+            continue
+        rows.append((stamp, eta, eta_dot))
+    if len(rows) < 2:
+        raise ValueError(f"{name}: fewer than 2 usable odometry messages (refused: {refused or 'none'})")
+    keys = np.array([r[0] for r in rows], dtype=np.int64)
+    t = keys / _NS
     control_stamps, _, wrenches = decode_stamped(controls, 6, 1)
     order = np.argsort(control_stamps, kind="stable")
-    u = inputs_applied(np.array(keys, dtype=np.int64), control_stamps[order], wrenches[order][:, 2:], hover)
+    control_t = control_stamps[order] / _NS
+    u = inputs_applied(t, control_t, wrenches[order][:, 2:], hover)
     truth_world = None
     if truth is not None:
         truth_stamps, frames, wrenches = decode_stamped(truth, 6, 1)
@@ -237,11 +243,11 @@ def recorded_run(odometry: Sequence[bytes], controls: Sequence[bytes], truth: Se
         if wrong:
             raise ValueError(f"{name}: truth must be in frame {WORLD_FRAME!r}, got {wrong}")
         channels = dict(zip(truth_stamps.tolist(), wrenches[:, [0, 1, 2, 5]]))
-        missing = [s for s in keys if s not in channels]
+        missing = [s for s in keys.tolist() if s not in channels]
         if missing:
             raise ValueError(f"{name}: {len(missing)} odometry stamps have no truth sample (first at "
                              f"{missing[0] / _NS:.9f} s)")
-        truth_world = np.array([channels[s] for s in keys])
-    run = RecordedRun(t, np.array([states[s][1] for s in keys]), np.array([states[s][2] for s in keys]), u,
-                      truth_world, name)
+        truth_world = np.array([channels[s] for s in keys.tolist()])
+    run = RecordedRun(t, np.array([r[1] for r in rows]), np.array([r[2] for r in rows]), u, truth_world, name,
+                      control_t=control_stamps_applied(t, control_t))
     return run, refused
