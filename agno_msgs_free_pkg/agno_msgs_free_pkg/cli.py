@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .estimators import available_estimators
+from .evaluation import EvaluationLog, flight_report
 from .metrics import CHANNELS, format_table, metrics_table
 from .scenarios import SCENARIOS, MeasurementNoise, get_scenario, load_scenario
 from .simulation import run_closed_loop
@@ -54,10 +55,15 @@ def results(log) -> dict:
 def write_outputs(log, out: Path, figures: bool = True) -> dict:
     """metrics.json, log.npz, log.csv and (optionally) the figures; returns the metrics table.
 
-    log: a simulation.SimulationLog or an evaluation.EvaluationLog. Without truth (truth_world None) the
-    RMSEs are null and only the estimates are written (no figures: they compare with truth)."""
+    log: a simulation.SimulationLog or an evaluation.EvaluationLog. An EvaluationLog's metrics.json entries also
+    carry its evaluation.flight_report (per-phase statistics, the largest event, the node's counters). Without
+    truth (truth_world None) the RMSEs are null and the figures show the estimates with the input and attitude
+    (plotting.write_flight_figures)."""
     out.mkdir(parents=True, exist_ok=True)
     truth, table = log.truth_world, results(log)
+    if isinstance(log, EvaluationLog):
+        for name, entry in flight_report(log).items():
+            table[name].update(entry)
     (out / "metrics.json").write_text(json.dumps(table, indent=2) + "\n")
     np.savez_compressed(out / "log.npz", **log.arrays())
     header, columns = ["t"], [log.t[:, None]]
@@ -68,10 +74,13 @@ def write_outputs(log, out: Path, figures: bool = True) -> dict:
         header += [f"{name}_{c}" for c in CHANNELS]
         columns.append(est)
     np.savetxt(out / "log.csv", np.hstack(columns), delimiter=",", header=",".join(header), comments="", fmt="%.6g")
-    if figures and truth is not None:
-        from .plotting import write_figures  # matplotlib only when figures are asked for
+    if figures:
+        from . import plotting  # matplotlib only when figures are asked for
 
-        write_figures(log.t, log.eta[:, :3], truth, log.estimates_world, out, phases=log.phases)
+        if truth is not None:
+            plotting.write_figures(log.t, log.eta[:, :3], truth, log.estimates_world, out, phases=log.phases)
+        else:
+            plotting.write_flight_figures(log.t, log.estimates_world, log.u, log.eta, out, phases=log.phases)
     return table
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +30,7 @@ import numpy as np
 from .estimators import make_estimator
 from .estimators.base import WrenchEstimator
 from .metrics import CHANNELS, world_channels
-from .model import VehicleParams, hover_input
+from .model import VehicleParams, euler_rate_matrix, hover_input, rotation_matrix
 from .online import ScreenedEstimator
 from .screening import SampleTiming, StreamClock
 
@@ -274,6 +274,88 @@ def phase_labels(phases: Sequence[tuple[float, float, str]], t: np.ndarray) -> n
     for start, end, label in phases:
         labels[(t >= start) & (t <= end)] = label
     return labels
+
+
+# ---------------------------------------------------------------------------- reports without truth, input alignment
+
+def flight_report(log: EvaluationLog) -> dict[str, dict]:
+    """Per estimator, per phase (one "all" phase when the run has none), over the rows that got an estimate of their
+    own: samples, mean (the bias when nothing pushes), std and p99 of |value| of each CHANNELS value (world N, N m);
+    and over the scored rows the largest event: peak |f| (N) and its time (s). Plain floats (JSON)."""
+    labels = phase_labels(log.phases, log.t) if log.phases else np.full(len(log.t), "all", dtype=object)
+    report: dict[str, dict] = {}
+    for name, est in log.estimates_world.items():
+        mine = log.published.get(name, np.ones(len(log.t), dtype=bool))
+        phases = {}
+        for label in dict.fromkeys(labels.tolist()):
+            rows = est[mine & (labels == label)]
+            if label == "" or len(rows) == 0:
+                continue
+            phases[label] = {"samples": int(len(rows)), **{
+                c: {"mean": float(np.mean(rows[:, i])), "std": float(np.std(rows[:, i])),
+                    "p99_abs": float(np.percentile(np.abs(rows[:, i]), 99))} for i, c in enumerate(CHANNELS)}}
+        scored = mine if log.scored is None else mine & log.scored
+        peak = None
+        if scored.any():
+            force = np.linalg.norm(est[:, :3], axis=1)
+            k = int(np.argmax(np.where(scored, force, -1.0)))
+            peak = {"force": float(force[k]), "t": float(log.t[k])}
+        report[name] = {"phases": phases, "largest_event": peak, "counts": dict(log.counts.get(name, {}))}
+    return report
+
+
+def format_flight_report(report: Mapping[str, dict]) -> str:
+    """The report as a fixed-width table: one line per estimator and phase (mean +- std per channel)."""
+    lines = [f"{'estimator':<12}{'phase':<11}{'n':>7}" + "".join(f"{c + (' [N m]' if c == 'mz' else ' [N]'):>20}"
+                                                               for c in CHANNELS)]
+    for name, entry in report.items():
+        for label, stats in entry["phases"].items():
+            lines.append(f"{name:<12}{label:<11}{stats['samples']:>7}" + "".join(
+                f"{stats[c]['mean']:>11.3f} +-{stats[c]['std']:>6.3f}" for c in CHANNELS))
+        peak = entry["largest_event"]
+        if peak is not None:
+            lines.append(f"{'':<12}largest scored event: |f| = {peak['force']:.3f} N at t = {peak['t']:.3f} s")
+    return "\n".join(lines)
+
+
+def input_alignment(run: RecordedRun, params, shifts: Sequence[int] = (-1, 0, 1)) -> dict[int, float]:
+    """How well u[k + s] explains the motion over (t_{k-1}, t_k], for each shift s: the momentum balance of the
+    rigid body, m dv = dt (T R e3 - m g e3) (world) and J d(omega) = dt (tau - omega x J omega) (body), leaves
+    dt x the external wrench plus noise; its sample-to-sample change removes a slowly varying push. Returns the RMS
+    of that change per channel relative to s = 0, averaged over the six channels (1.0 at s = 0): a shift that fits
+    better is below 1. Uses the rows with finite values and increasing stamps; ``params``: the vehicle's body."""
+    body = params.to_params() if hasattr(params, "to_params") else params
+    mass, inertia = body.mass, np.asarray(body.inertia, dtype=float)
+    ok = np.isfinite(run.eta).all(axis=1) & np.isfinite(run.eta_dot).all(axis=1) & np.isfinite(run.u).all(axis=1)
+    ok &= np.r_[True, np.diff(run.t) > 0]
+    t, eta, eta_dot, u = run.t[ok], run.eta[ok], run.eta_dot[ok], run.u[ok]
+    reach = max(abs(s) for s in shifts)
+    if len(t) < 2 * reach + 8:
+        raise ValueError(f"input alignment: {len(t)} usable rows, too few")
+    z_axis = np.array([rotation_matrix(x)[:, 2] for x in eta[:, 3:]])
+    omega = np.array([euler_rate_matrix(x) @ r for x, r in zip(eta[:, 3:], eta_dot[:, 3:])])
+    dt = np.diff(t)[:, None]
+    gyro = np.cross(omega, omega * inertia)
+    rows = slice(reach, len(t) - 1 - reach)  # intervals k = 1.. whose shifted inputs all exist
+    spread = {}
+    for s in shifts:
+        applied = u[np.clip(np.arange(1, len(t)) + s, 0, len(t) - 1)]  # interval k takes u[k + s]
+        force = mass * np.diff(eta_dot[:, :3], axis=0) - dt * (applied[:, :1] * z_axis[:-1]
+                                                              - [0.0, 0.0, mass * body.g])
+        torque = inertia * np.diff(omega, axis=0) - dt * (applied[:, 1:] - gyro[:-1])
+        residual = np.hstack([force, torque])[rows]
+        spread[s] = np.sqrt(np.mean(np.diff(residual, axis=0) ** 2, axis=0))
+    base = np.where(spread[0] > 0, spread[0], 1.0) if 0 in spread else 1.0
+    return {s: float(np.mean(v / base)) for s, v in spread.items()}
+
+
+def shifted_inputs(run: RecordedRun, shift: int) -> RecordedRun:
+    """The run with u[k] (and control_t[k]) replaced by row k + shift's (held at the ends): --input-shift."""
+    if shift == 0:
+        return run
+    index = np.clip(np.arange(len(run.t)) + shift, 0, len(run.t) - 1)
+    control_t = None if run.control_t is None else run.control_t[index]
+    return replace(run, u=run.u[index], control_t=control_t)
 
 
 # ---------------------------------------------------------------------------- CSV / NPZ logs

@@ -242,3 +242,33 @@ def _errors_figure(t, truth, est, colours, phases) -> Figure:
             # outside the axes: the legend carries per-channel numbers and must not hide the traces
             ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=7, frameon=False)
     return fig
+
+
+def write_flight_figures(t: np.ndarray, estimates: Mapping[str, np.ndarray], u: np.ndarray, eta: np.ndarray,
+                         out_dir: Path, *, phases: Phases = ()) -> list[Path]:
+    """A log without truth: ``wrench_estimates.png`` (each estimate's CHANNELS, flight phases shaded) and
+    ``input_attitude.png`` (u = [T (N), tau (N m, body)] and the attitude phi, theta, psi (deg) beneath, same
+    phases). t (N,) s; estimates name -> (N, 4); u (N, 4); eta (N, 6). Non-finite samples show as gaps."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    colours = _colours(list(estimates))
+    fig, axes = _time_axes(t, phases, "External wrench estimated (no truth in this log)")
+    for i, ax in enumerate(axes):
+        for k, (name, value) in enumerate(estimates.items()):
+            ax.plot(t, value[:, i], color=colours[name], lw=1.0, alpha=0.9, label=name,
+                    zorder=3 - k / (len(estimates) + 1))
+    if estimates:
+        fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=len(estimates),
+                   fontsize=8, frameon=False)
+    paths = [out_dir / "wrench_estimates.png", out_dir / "input_attitude.png"]
+    fig.savefig(paths[0], dpi=_DPI)
+    fig, axes = _time_axes(t, phases, "Input and attitude")
+    for ax, values, labels, unit in ((axes[0], u[:, :1], ("T",), "N"), (axes[1], u[:, 1:], ("tau_x", "tau_y",
+                                     "tau_z"), "N m"), (axes[2], np.degrees(eta[:, 3:5]), ("phi", "theta"), "deg"),
+                                     (axes[3], np.degrees(eta[:, 5:]), ("psi",), "deg")):
+        for j, label in enumerate(labels):
+            ax.plot(t, values[:, j], lw=1.0, label=label)
+        ax.set_ylabel(unit)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=7, frameon=False)
+    fig.savefig(paths[1], dpi=_DPI)
+    return paths

@@ -29,16 +29,32 @@ import threading
 import time
 from pathlib import Path
 
+import yaml
 from agno_msgs_free_pkg.cli import results, write_outputs
 from agno_msgs_free_pkg.estimators import available_estimators
-from agno_msgs_free_pkg.evaluation import evaluate, read_log
+from agno_msgs_free_pkg.evaluation import (
+    RecordedRun,
+    default_timing,
+    evaluate,
+    flight_report,
+    format_flight_report,
+    input_alignment,
+    nominal_period,
+    read_log,
+    shifted_inputs,
+)
 from agno_msgs_free_pkg.metrics import format_table
 from agno_msgs_free_pkg.model import VehicleParams, hover_input
-from agno_msgs_free_pkg.vehicles import load_vehicle
+from agno_msgs_free_pkg.screening import SampleTiming
+from agno_msgs_free_pkg.vehicles import available_vehicles, load_vehicle
 from rosbags.rosbag2 import Reader
 
 from .bagfile import reindex
 from .conversions import recorded_run
+
+# An input shift is suggested when it lowers the momentum-balance residual below this fraction of u[k]'s: with
+# motion-capture noise the true alignment wins by 5-10 %, a shifted log loses by as much (test_flight_logs).
+ALIGNMENT_WARNING = 0.97
 
 ODOMETRY = "nav_msgs/msg/Odometry"
 WRENCH = "geometry_msgs/msg/WrenchStamped"
@@ -86,30 +102,134 @@ def _columns(text: str | None) -> dict[str, str]:
     return dict(pairs)
 
 
+def _option_value(text: str):
+    """An --estimator-option value: a number, a bool or a [list] (YAML scalars), else the string."""
+    value = yaml.safe_load(text)
+    return tuple(value) if isinstance(value, list) else value
+
+
+def estimator_options(items: list[str], names: list[str]) -> dict[str, dict]:
+    """{estimator: {key: value}} from NAME.KEY=VALUE items (make_estimator checks the keys and values)."""
+    options: dict[str, dict] = {}
+    for item in items:
+        target, sep, value = item.partition("=")
+        name, dot, key = target.partition(".")
+        if not (sep and dot and key):
+            raise ValueError(f"--estimator-option wants NAME.KEY=VALUE (e.g. ekf.r_velocity=0.01), got {item!r}")
+        if name not in names:
+            raise ValueError(f"--estimator-option {item!r}: {name!r} is not one of the estimators {names}")
+        options.setdefault(name, {})[key] = _option_value(value)
+    return options
+
+
+FOREIGN_SOURCES = ("px4", "mavros")
+SOURCES = ("auto", "agno", *FOREIGN_SOURCES)
+
+
+def _bag_source(path: Path, wanted: str) -> str:
+    """Which stack recorded the bag: ``wanted``, or (auto) px4 for /fmu/out/vehicle_odometry, mavros for
+    .../mavros/local_position/odom, else ours."""
+    if wanted != "auto":
+        return wanted
+    with Reader(path) as reader:
+        topics = [c.topic for c in reader.connections]
+    if any(t.endswith("/fmu/out/vehicle_odometry") for t in topics):
+        return "px4"
+    if any(t.endswith("/mavros/local_position/odom") for t in topics):
+        return "mavros"
+    return "agno"
+
+
+def read_source(args: argparse.Namespace) -> tuple[RecordedRun, object, list[str]]:
+    """(run, the estimators' vehicle, what was read) for eval's SOURCE: a ULog file, a bag (ours, px4 or mavros),
+    or a CSV/NPZ log."""
+    path, kind = args.source, args.source_kind
+    foreign = path.suffix.lower() == ".ulg" or (path.is_dir() and _bag_source(path, kind) in FOREIGN_SOURCES)
+    if args.vehicle is None and foreign:
+        raise ValueError(f"{path}: a flight log needs --vehicle NAME|FILE, the estimators' model (presets: "
+                         f"{', '.join(available_vehicles())})")
+    vehicle = load_vehicle(args.vehicle or "paper_carrier")
+    if path.suffix.lower() == ".ulg":
+        from .px4 import read_ulog
+
+        flight = read_ulog(path, vehicle, args.input_source)
+    elif path.is_dir() and foreign:
+        from .foreign import read_foreign_bag
+
+        flight = read_foreign_bag(path, _bag_source(path, kind), vehicle, args.input_source)
+    elif path.is_dir():
+        run, topics, refused = read_bag_run(path, args.odom, args.control, args.truth, vehicle.to_params())
+        notes = [", ".join(f"{role} {topic}" for role, topic in topics.items() if topic)]
+        if refused:
+            notes.append("odometry refused at conversion (as the estimator node refuses it): "
+                         + ", ".join(f"{n} {kind}" for kind, n in refused.items()))
+        return run, vehicle, notes
+    else:
+        return read_log(path, _columns(args.columns)), vehicle, [f"columns {args.columns or 'default'}"]
+    notes = [f"{role}: {text}" for role, text in flight.run.sources]
+    if flight.flag_phases:
+        notes.append("phases by the log's own flags: " + _phases_text(flight.flag_phases))
+    return flight.run, flight.vehicle, notes
+
+
+def _phases_text(phases) -> str:
+    return ", ".join(f"{label} {start:.2f}-{end:.2f} s" for start, end, label in phases)
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     names = [n for n in args.estimators.split(",") if n]
     unknown = [n for n in names if n not in available_estimators()]
     if unknown or not names:
         raise ValueError(f"unknown estimator(s) {unknown or names}; available: {', '.join(available_estimators())}")
+    options = estimator_options(args.estimator_option, names)
     start = time.perf_counter()
-    if args.source.is_dir():
-        run, topics, refused = read_bag_run(args.source, args.odom, args.control, args.truth)
-        where = ", ".join(f"{role} {topic}" for role, topic in topics.items() if topic)
-        if refused:
-            where += "; odometry refused (as the estimator node would): " + ", ".join(
-                f"{n} {kind}" for kind, n in refused.items())
-    else:
-        run, where = read_log(args.source, _columns(args.columns)), f"columns {args.columns or 'default'}"
+    run, vehicle, notes = read_source(args)
+    run = shifted_inputs(run, args.input_shift)
     read = time.perf_counter() - start
-    log = evaluate(run, names, load_vehicle(args.vehicle))
+    dt = nominal_period(run.t) if args.dt is None else args.dt
+    timing = default_timing(dt)
+    timing = SampleTiming(dt, max_gap=args.max_gap or timing.max_gap,
+                          max_control_age=args.max_control_age or timing.max_control_age)
+    log = evaluate(run, names, vehicle, dt, options, timing, score_ground=args.score_ground)
     evaluated = time.perf_counter() - start
     table = write_outputs(log, args.out, figures=not args.no_figures) if args.out is not None else results(log)
-    print(f"{args.source}: {len(run.t)} samples, {run.duration:.2f} s ({where})"
-          + ("" if run.truth is not None else "; no truth: no RMSE"))
-    print(format_table(table))
+    print(f"{args.source}: {len(run.t)} samples, {run.duration:.2f} s, vehicle {vehicle.name} "
+          f"({vehicle.to_params().mass:g} kg), dt {dt:g} s, max_gap {timing.max_gap:g} s, "
+          f"max_control_age {timing.max_control_age:g} s")
+    for note in notes:
+        print(f"  {note}")
+    if run.phases:
+        print(f"  phases: {_phases_text(run.phases)}; scored: {int(log.scored.sum())} of {len(run.t)} samples "
+              + ("(every phase: --score-ground)" if args.score_ground else "(airborne; --score-ground for all)"))
+    _print_alignment(run, vehicle, args.input_shift)
+    for name in names:
+        counts = {k: v for k, v in log.counts[name].items() if v and k != "samples"}
+        print(f"  {name}: {log.counts[name].get('samples', 0)} estimates"
+              + (f"; {', '.join(f'{k} {v}' for k, v in counts.items())}" if counts else ""))
+    if run.truth is not None:
+        print(format_table(table))
+    else:
+        print("no truth in this source: no RMSE; the estimates per phase:")
+        print(format_flight_report(flight_report(log)))
     print(f"read {read:.3f} s, evaluated in {evaluated:.3f} s = {run.duration / evaluated:.0f}x real time"
           + (f"; wrote {args.out}" if args.out is not None else ""))
     return 0
+
+
+def _print_alignment(run: RecordedRun, vehicle, shift: int) -> None:
+    """Warn when u[k-1] or u[k+1] explains the motion better than u[k] (evaluation.input_alignment)."""
+    try:
+        fit = input_alignment(run, vehicle)
+    except ValueError as err:
+        print(f"  input alignment: not checked ({err})")
+        return
+    best = min(fit, key=fit.get)
+    text = ", ".join(f"u[k{s:+d}] {v:.3f}" if s else f"u[k] {v:.3f}" for s, v in fit.items())
+    if best != 0 and fit[best] < ALIGNMENT_WARNING:
+        print(f"  WARNING input alignment: momentum-balance residual relative to u[k]: {text}; the input looks "
+              f"shifted by {best:+d} sample(s): try --input-shift {shift + best}")
+    else:
+        print(f"  input alignment: residual relative to u[k]: {text} (u[k] fits)")
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -206,8 +326,24 @@ def parse(argv: list[str]) -> argparse.Namespace:
     play.add_argument("--clock", action="store_true", help="publish /clock from the recorded times")
     play.add_argument("--wait-for-subscribers", type=int, default=0, help="start once every topic has N")
     play.add_argument("--delay", type=float, default=0.0, help="s to wait before the first message")
-    ev = sub.add_parser("eval", help="run estimators offline on a bag or a CSV/NPZ log")
-    ev.add_argument("source", type=Path, help="bag directory, or .csv / .npz log")
+    ev = sub.add_parser("eval", help="run estimators offline on a PX4 ULog, a bag or a CSV/NPZ log")
+    ev.add_argument("source", type=Path, help="PX4 .ulg file, bag directory (ours, PX4 or MAVROS), or .csv / .npz")
+    ev.add_argument("--source", dest="source_kind", choices=SOURCES, default="auto",
+                    help="who recorded the bag: agno (our topics), px4 (/fmu/out/...), mavros (/mavros/...); "
+                    "auto tells them by their topics")
+    ev.add_argument("--input-source", default=None, help="a flight log's input: actuator_motors, "
+                    "thrust_torque_setpoint, actuator_controls, esc_rpm (default: the best the log has)")
+    ev.add_argument("--estimator-option", action="append", default=[], metavar="NAME.KEY=VALUE",
+                    help="an estimator option (make_estimator), e.g. ekf.r_velocity=0.01; repeatable")
+    ev.add_argument("--dt", type=float, default=None, help="the estimators' nominal period (s; default: the "
+                    "log's median sample step)")
+    ev.add_argument("--max-gap", type=float, default=None, help="s; a longer step re-initializes (the node's "
+                    "max_gap; default 0.1 s, 10 dt for a slower log)")
+    ev.add_argument("--max-control-age", type=float, default=None, help="s; an older control withholds the "
+                    "estimate (the node's max_control_age; default 0.05 s, 5 dt for a slower log)")
+    ev.add_argument("--input-shift", type=int, default=0, help="use u[k + N] for sample k (a log whose input is "
+                    "stamped a sample late or early; eval's alignment check suggests N)")
+    ev.add_argument("--score-ground", action="store_true", help="score every flight phase, not only airborne")
     ev.add_argument("--estimators", default=",".join(available_estimators()))
     ev.add_argument("--out", type=Path, default=None, help="write metrics.json, logs and figures here")
     ev.add_argument("--odom", default=None)
@@ -215,8 +351,9 @@ def parse(argv: list[str]) -> argparse.Namespace:
     ev.add_argument("--truth", default=None)
     ev.add_argument("--columns", default=None, help="CSV/NPZ group renames, e.g. eta=eta_meas,truth=truth_world")
     ev.add_argument("--no-figures", action="store_true")
-    ev.add_argument("--vehicle", default="paper_carrier", help="the estimators' model: a vehicle preset or YAML file "
-                    "(agno_msgs_free_pkg.vehicles; default the paper's carrier)")
+    ev.add_argument("--vehicle", default=None, help="the estimators' model: a vehicle preset or YAML file "
+                    "(agno_msgs_free_pkg.vehicles; default the paper's carrier for our own logs; required for a "
+                    "flight log)")
     for name, text in (("info", "summarize a bag"), ("reindex", "repair a bag left by a killed recorder")):
         sub.add_parser(name, help=text).add_argument("bag", type=Path)
     return parser.parse_args(argv)
