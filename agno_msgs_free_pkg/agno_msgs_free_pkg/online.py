@@ -68,10 +68,12 @@ class ScreenedEstimator:
         here with the same verdicts."""
         eta, eta_dot = np.asarray(eta, dtype=float), np.asarray(eta_dot, dtype=float)
         try:
-            if not finite_checked:
-                if not math.isfinite(sum(eta.tolist()) + sum(eta_dot.tolist())):
-                    raise RejectedInput("non_finite", "non-finite pose or twist")
+            if not finite_checked:  # in the node's order: the pose, the singular band, then the twist
+                if not math.isfinite(sum(eta.tolist())):
+                    raise RejectedInput("non_finite", "non-finite pose")
                 check_attitude(eta[3])
+                if not math.isfinite(sum(eta_dot.tolist())):
+                    raise RejectedInput("non_finite", "non-finite twist")
             if self.motion.check(t, eta, eta_dot) == "jumped":
                 self.note("relocations", f"odometry at {t:.9f} s: the source moved further than a vehicle can, "
                           "confirmed by consistent samples (a re-origin?): estimator re-initialized")
