@@ -202,6 +202,8 @@ def test_another_vehicle_flies_through_the_node_suite_with_progress_and_health(t
     assert health["simulator"]["missed steps"] == 0
     assert health["estimators"]["agno_tuned"] == {"samples_paired": 101, "withheld": 0, "reinitialized": 0,
                                                   "us_per_step": health["estimators"]["agno_tuned"]["us_per_step"]}
+    latency = {node: v for node, v in health["loop_latency_ms"].items() if "agno_tuned_estimator" in node}
+    assert len(latency) == 1 and all(0 < v["p50"] <= v["p99_worst"] for v in latency.values()), health
     assert processes_with(namespace) == []  # every node reaped
 
 

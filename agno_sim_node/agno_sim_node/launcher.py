@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import subprocess
@@ -276,6 +277,7 @@ class Monitor:
         self.samples: dict[str, dict[float, list[float]]] = {name: {} for name in ["truth", *estimators]}
         self.cost: dict[str, float] = {}
         self.health: dict[str, dict[str, str]] = {}  # latest /diagnostics values: "simulator", estimator names
+        self.latency: dict[str, list[tuple[float, float]]] = {}  # node -> per report (callback p50, p99 ms)
         for name in self.samples:
             self.node.create_subscription(WrenchStamped, f"wrench/{name}", self._store(name), qos)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, 10)
@@ -292,6 +294,9 @@ class Monitor:
     def _diagnostics(self, msg) -> None:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
+            p50, p99 = _number(values.get("callback_ms_p50")), _number(values.get("callback_ms_p99"))
+            if p50 is not None and p99 is not None and math.isfinite(p50 + p99):  # nan: no callback that period
+                self.latency.setdefault(status.name, []).append((p50, p99))
             if "estimator" in values and "us_per_step" in values:
                 cost = _number(values["us_per_step"])  # a foreign node's malformed value must not stop the run
                 if cost is not None:
@@ -336,8 +341,9 @@ class Monitor:
 
     def health_report(self, wall: float, run_wall: float, counts: dict[str, int]) -> dict:
         """The run's health for metrics.json: wall time (all, and from the simulator's start: run_wall_s),
-        real-time factor (simulated / run_wall_s), the simulator's counters and per estimator samples paired /
-        withheld / re-initialized (the nodes' last /diagnostics reports)."""
+        real-time factor (simulated / run_wall_s), the simulator's counters, per estimator samples paired /
+        withheld / re-initialized (the nodes' last /diagnostics reports), and per node its loop latency
+        (subscription callbacks' duration, ms: median of the per-period p50, worst per-period p99)."""
         truth = self.samples["truth"]
         simulated = max(truth) if truth else 0.0
         sim = self.health.get("simulator", {})
@@ -354,6 +360,10 @@ class Monitor:
                 "samples_paired": paired, "withheld": withheld if values else None,
                 "reinitialized": (_number(values.get("gap_reinits")) or 0) + (_number(values.get("resets")) or 0)
                 if values else None, "us_per_step": _number(values.get("us_per_step"))}
+        # per node, over its /diagnostics periods: the median period's p50 and the worst period's p99
+        report["loop_latency_ms"] = {node: {"p50": round(float(np.median([p for p, _ in reports])), 3),
+                                            "p99_worst": round(max(q for _, q in reports), 3), "periods": len(reports)}
+                                     for node, reports in sorted(self.latency.items())}
         return report
 
     def wait(self, condition, children: list[Child], interrupted: threading.Event) -> bool:
