@@ -45,7 +45,7 @@ from agno_msgs_free_pkg.evaluation import (
 )
 from agno_msgs_free_pkg.metrics import format_table
 from agno_msgs_free_pkg.model import VehicleParams, hover_input
-from agno_msgs_free_pkg.screening import SampleTiming
+from agno_msgs_free_pkg.screening import SampleTiming, StampRate
 from agno_msgs_free_pkg.vehicles import available_vehicles, load_vehicle
 from rosbags.rosbag2 import Reader
 
@@ -198,6 +198,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
           f"max_control_age {timing.max_control_age:g} s")
     for note in notes:
         print(f"  {note}")
+    rate = StampRate()
+    for stamp in run.t.tolist():
+        rate.add(stamp)
+    hz, largest = rate.measured()
+    print(f"  rate: {hz:.4g} Hz measured (nominal {1 / dt:.4g} Hz), largest step {largest:.4g} s"
+          + ("" if timing.rate_plausible(hz) else "; WARNING: the measured rate is off the nominal period: set --dt"))
     if run.phases:
         print(f"  phases: {_phases_text(run.phases)}; scored: {int(log.scored.sum())} of {len(run.t)} samples "
               + ("(every phase: --score-ground)" if args.score_ground else "(airborne; --score-ground for all)"))
