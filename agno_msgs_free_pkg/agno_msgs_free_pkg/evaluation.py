@@ -32,6 +32,7 @@ from .estimators.base import WrenchEstimator
 from .metrics import CHANNELS, world_channels
 from .model import VehicleParams, euler_rate_matrix, hover_input, rotation_matrix
 from .online import ScreenedEstimator
+from .phases import AIRBORNE, phase_at
 from .screening import SampleTiming, StreamClock
 
 AXES = ("x", "y", "z", "phi", "theta", "psi")
@@ -50,7 +51,7 @@ class RecordedRun:
     field and the first bad row). Samples are kept as logged: a non-finite state or input, a repeated or backward
     stamp is screened by :func:`evaluate` as the estimator node screens it, not refused here.
 
-    ``phases``: flight phases (start s, end s, label in FLIGHT_PHASES), covering the run where known; ``sources``:
+    ``phases``: flight phases [start s, end s) with a label of phases.FLIGHT_PHASES, where known; ``sources``:
     (role, description) of where each stream came from (e.g. ("odometry", "vehicle_odometry, timestamp_sample")),
     printed by eval; ``control_t`` (N,) s: the stamp of the control u[k] came from (nan: none yet, u is the hover
     input), for the node's control-age rule; default: the previous row's t (the closed loop's convention)."""
@@ -86,11 +87,6 @@ class RecordedRun:
     @property
     def duration(self) -> float:
         return float(np.max(self.t) - np.min(self.t))
-
-
-FLIGHT_PHASES = ("disarmed", "on_ground", "airborne")
-"""Labels of RecordedRun.phases: disarmed (motors off), on_ground (armed, resting on the ground: the estimate is
-the support force, not an external wrench), airborne."""
 
 
 @dataclass(frozen=True)
@@ -256,7 +252,7 @@ def evaluate(run: RecordedRun, estimators: Sequence[str], params=VehicleParams()
         world[name] = np.array([world_channels(e, x) for e, x in zip(out, finite_attitude)])
     scored = ~repeated_stamps(run.t)  # a re-sent sample is scored once
     if run.phases and not score_ground:
-        scored = phase_labels(run.phases, run.t) == "airborne"
+        scored = phase_at(run.phases, run.t) == AIRBORNE
     return EvaluationLog(run.name, run.t, run.eta, run.eta_dot, run.u, run.truth, estimates, world, cost,
                          run.phases, published, counts, scored, run.sources)
 
@@ -268,21 +264,13 @@ def repeated_stamps(t: np.ndarray) -> np.ndarray:
                      .tolist()], dtype=bool)
 
 
-def phase_labels(phases: Sequence[tuple[float, float, str]], t: np.ndarray) -> np.ndarray:
-    """The phase label of each time (s) ("" outside every phase); a time on a boundary belongs to the later phase."""
-    labels = np.full(np.shape(t), "", dtype=object)
-    for start, end, label in phases:
-        labels[(t >= start) & (t <= end)] = label
-    return labels
-
-
 # ---------------------------------------------------------------------------- reports without truth, input alignment
 
 def flight_report(log: EvaluationLog) -> dict[str, dict]:
     """Per estimator, per phase (one "all" phase when the run has none), over the rows that got an estimate of their
     own: samples, mean (the bias when nothing pushes), std and p99 of |value| of each CHANNELS value (world N, N m);
     and over the scored rows the largest event: peak |f| (N) and its time (s). Plain floats (JSON)."""
-    labels = phase_labels(log.phases, log.t) if log.phases else np.full(len(log.t), "all", dtype=object)
+    labels = phase_at(log.phases, log.t) if log.phases else np.full(len(log.t), "all", dtype=object)
     report: dict[str, dict] = {}
     for name, est in log.estimates_world.items():
         mine = log.published.get(name, np.ones(len(log.t), dtype=bool))
