@@ -128,3 +128,15 @@ def test_hand_computed_rotation_example():
     np.testing.assert_allclose([body.force.x, body.force.y, body.force.z], [0, -1, 0], atol=1e-15)
     with pytest.raises(ValueError, match="wrench frame"):
         cv.wrench_to_msg(Time(), np.zeros(6), xi, "ned")
+
+
+def test_the_covariance_screen_checks_again_when_the_covariances_change():
+    screen, msg = cv.CovarianceScreen(), cv.odometry_from_state(cv.stamp_from_ns(0), np.zeros(6), np.zeros(6))
+    assert screen.problem(msg) is None  # all zeros: unknown, fine
+    msg.pose.covariance[0] = -1.0
+    assert "negative variance" in screen.problem(msg)
+    msg.pose.covariance[0] = 0.0
+    msg.twist.covariance[35] = float("nan")
+    assert screen.problem(msg) == "odometry twist covariance: non-finite entries"
+    msg.twist.covariance[35] = 0.0
+    assert screen.problem(msg) is None

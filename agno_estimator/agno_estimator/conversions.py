@@ -132,6 +132,21 @@ def odometry_covariance_problem(msg: Odometry) -> str | None:
     return None
 
 
+class CovarianceScreen:
+    """:func:`odometry_covariance_problem` remembered for the last covariances seen: a source sends the same (often
+    constant) covariances with every message, so the numpy checks run once per change, not per sample."""
+
+    def __init__(self) -> None:
+        self._key: bytes | None = None
+        self._problem: str | None = None
+
+    def problem(self, msg: Odometry) -> str | None:
+        key = msg.pose.covariance.tobytes() + msg.twist.covariance.tobytes()
+        if key != self._key:
+            self._key, self._problem = key, odometry_covariance_problem(msg)
+        return self._problem
+
+
 def odometry_from_state(stamp: Time, eta, eta_dot, frame_id: str = WORLD_FRAME,
                         child_frame_id: str = BODY_FRAME) -> Odometry:
     """Inverse of :func:`odometry_to_state` (via model.pose_twist_from_eta): pose in frame_id, twist in

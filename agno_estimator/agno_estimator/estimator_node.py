@@ -116,11 +116,11 @@ from .conversions import (
     BODY_FRAME,
     WORLD_FRAME,
     WRENCH_FRAMES,
+    CovarianceScreen,
     check_frame,
     checked_stamp_ns,
     control_to_input,
     fill_wrench_msg,
-    odometry_covariance_problem,
     odometry_to_state,
 )
 from .parameters import (
@@ -402,6 +402,7 @@ class EstimatorNode(GuardedNode):
         self._input_age = math.nan
         self._input_age_max = math.nan
         self._rate = StampRate()  # of the accepted odometry stamps, per diagnostics period
+        self._covariance = CovarianceScreen()
         self._reported = dict(self.counts)  # counts at the last diagnostics report
         # The estimator and the vehicle decide the per-estimator defaults of the table, so read them (overrides
         # included) before declaring the table.
@@ -516,7 +517,7 @@ class EstimatorNode(GuardedNode):
             sample = None  # still queued, so the next sample pairs with the control it wants
         else:
             sample = self._screen.admit(key, t, eta, eta_dot, finite_checked=True)
-            problem = odometry_covariance_problem(msg)
+            problem = self._covariance.problem(msg)
             if sample is not None and problem is not None:
                 self.note("covariance_garbage", f"{problem} (not used by the estimator: sample estimated)")
         now = time.monotonic()
