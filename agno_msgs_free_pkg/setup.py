@@ -20,8 +20,8 @@ setup(
     # namespace directory when Python runs from the repo root (`python -m pytest`).
     package_dir={"": "."},
     packages=find_packages(exclude=["test", "test.*"]),
-    # Vehicle presets (vehicles.load_vehicle reads them with importlib.resources from the installed package).
-    package_data={package_name: ["vehicle_presets/*.yaml"]},
+    # Vehicle presets and studies (vehicles.load_vehicle, batch.load_study read them with importlib.resources).
+    package_data={package_name: ["vehicle_presets/*.yaml", "studies/*.yaml"]},
     data_files=data_files,
     install_requires=["numpy", "scipy", "matplotlib", "pyyaml"],
     zip_safe=True,
@@ -34,6 +34,6 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.11",
     entry_points={
-        "console_scripts": ["agno-sim = agno_msgs_free_pkg.cli:main"],
+        "console_scripts": ["agno-sim = agno_msgs_free_pkg.cli:main", "agno-batch = agno_msgs_free_pkg.batch:main"],
     },
 )

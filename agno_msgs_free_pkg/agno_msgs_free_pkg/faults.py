@@ -15,6 +15,9 @@ between real nodes.
 * :class:`NodeModel`: what agno_estimator.estimator_node does with the messages that reach it.
 * :class:`EstimatorLinks`: the odometry and control links of the closed loop's estimators, all of which
   receive the same deliveries (their RMSEs compare on the same losses).
+* :class:`OdometryLatency` / :class:`DelayLine`: the odometry pipeline's own delay (a motion-capture or VIO
+  pipeline: fixed latency plus per-sample jitter, in order), which every consumer of the odometry sees: the
+  estimators and the controller of the closed loop alike.
 
 Times are integer nanoseconds (stamps compare exactly, like the node's); the loop is modelled as running in
 real time (sim time = wall time), so ``control_timeout`` is in sim seconds.
@@ -30,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from .bounds import Bound, check_fields
 from .estimators.base import WrenchEstimator
 from .pairing import StampPairing
 from .screening import SampleTiming
@@ -230,3 +234,47 @@ class EstimatorLinks:
                     (node.on_control if kind == 0 else node.on_odometry)(at, stamp, payload)
                 if kind == 1:
                     self._waits.append(at + self._timeout)
+
+
+LATENCY_BOUNDS = {
+    "latency": Bound(0.0, 1.0, "s", "odometry latency (0 = none); 1 s = 100 samples at 100 Hz, far beyond any "
+                     "pipeline a loop could fly on"),
+    "jitter": Bound(0.0, 1.0, "s", "extra per-sample delay, uniform in [0, jitter] (0 = none)"),
+}
+
+
+@dataclass(frozen=True)
+class OdometryLatency:
+    """The odometry pipeline's delay: the sample measured at t arrives at t + latency + U(0, jitter) s, never before
+    the sample measured ahead of it (FIFO, like a reliable topic: jitter delays, it does not reorder)."""
+
+    latency: float = 0.0
+    jitter: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_fields(self, LATENCY_BOUNDS)
+
+
+class DelayLine:
+    """Samples k = 0, 1, ... measured at t_k = k dt through an :class:`OdometryLatency`: ``arrived(k)`` sends sample
+    k and returns the indices of the samples that have arrived by t_k, in order. With an rng it draws one uniform per
+    sample whatever the jitter (runs with another jitter see the same stream); jitter > 0 needs one. Times are integer
+    nanoseconds, so a latency of n dt arrives exactly n steps later."""
+
+    def __init__(self, config: OdometryLatency, rng: np.random.Generator | None, dt: float) -> None:
+        if config.jitter > 0 and not isinstance(rng, np.random.Generator):
+            raise ValueError(f"DelayLine: a jitter of {config.jitter:g} s needs an rng (numpy.random.Generator)")
+        self.config, self.rng, self.dt = config, rng, dt
+        self._latency, self._jitter = round(config.latency * NS_PER_S), config.jitter * NS_PER_S
+        self._queue: deque[tuple[int, int]] = deque()  # (arrival ns, sample index)
+        self._last_arrival = 0
+
+    def arrived(self, k: int) -> list[int]:
+        now = round(k * self.dt * NS_PER_S)
+        extra = 0 if self.rng is None else round(float(self.rng.random()) * self._jitter)
+        self._last_arrival = max(now + self._latency + extra, self._last_arrival)
+        self._queue.append((self._last_arrival, k))
+        out = []
+        while self._queue and self._queue[0][0] <= now:
+            out.append(self._queue.popleft()[1])
+        return out

@@ -2,6 +2,11 @@
 
 State: position p and velocity v (world ENU, m, m/s), attitude quaternion q (body FLU -> world, [w, x, y, z]),
 body rate omega (rad/s). Integration: classical RK4 with ``substeps`` per call, commands held constant.
+
+What the plant may do that the flight stack does not know (model mismatch, each off by default): a rigid body other
+than the model's (pass it as ``params`` with the nominal actuators), a CoM away from the point the actuators' [T, tau]
+refer to, static or sliding (:class:`ShiftingCom`), and rotors whose thrust coefficient is off or whose thrust lags the
+command (:class:`RotorErrors`). ``step`` always reports the nominal [T, tau] of the commands: what the stack believes.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .allocation import CarrierActuators
+from .bounds import Bound
 from .model import (
     E3,
     VehicleParams,
@@ -22,6 +28,7 @@ from .model import (
     quaternion_from_euler,
     rotation_from_quaternion,
 )
+from .vehicles import RotorAllocator
 
 HumanWrench = Callable[[float], np.ndarray]
 """t (s) -> [f_world (N), torque_world (N m)]: what the person applies, in the world frame."""
@@ -29,6 +36,119 @@ HumanWrench = Callable[[float], np.ndarray]
 
 def no_push(_t: float) -> np.ndarray:
     return np.zeros(6)
+
+
+COM_LIMIT = 1.0  # m: |c_i| of a CoM offset; beyond it the body frame is no longer "at the CoM" in any sense
+
+
+def _com(owner: str, name: str, value) -> tuple[float, float, float]:
+    offset = np.asarray(value, dtype=float)
+    if offset.shape != (3,) or not np.all(np.isfinite(offset)) or np.abs(offset).max() > COM_LIMIT:
+        raise ValueError(f"{owner}: {name} must be 3 finite values within {COM_LIMIT:g} m, got {value}")
+    return tuple(offset.tolist())
+
+
+@dataclass(frozen=True)
+class ShiftingCom:
+    """A payload that slides: the CoM offset (body FLU, m) is ``start`` until ``t0`` (s), moves linearly to ``end``
+    over ``ramp`` s (0: a jump), then stays at ``end``. Only where the thrust acts moves: the rigid body's mass and
+    inertia stay (a first-order model of a shifting payload: its thrust moment, which no model has)."""
+
+    start: tuple[float, float, float]
+    end: tuple[float, float, float]
+    t0: float
+    ramp: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start", _com("ShiftingCom", "start", self.start))
+        object.__setattr__(self, "end", _com("ShiftingCom", "end", self.end))
+        for name in ("t0", "ramp"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"ShiftingCom: {name} must be finite and >= 0 s, got {value!r}")
+            object.__setattr__(self, name, float(value))
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        """The CoM offset (body m) at time t (s)."""
+        if t <= self.t0:
+            return self.start
+        if t >= self.t0 + self.ramp:
+            return self.end
+        a = (t - self.t0) / self.ramp
+        return tuple(lo + a * (hi - lo) for lo, hi in zip(self.start, self.end))
+
+
+ROTOR_ERROR_BOUNDS = {
+    "thrust_scale": Bound(0.5, 2.0, "", "true / modelled thrust coefficient; > 0 (a rotor without thrust is a "
+                          "failure, not a model error); 0.5..2 covers a wrong propeller"),
+    "time_constant": Bound(0.0, 1.0, "s", "first-order motor lag (0 = none); 1 s is 10x any multirotor motor's"),
+}
+
+
+@dataclass(frozen=True)
+class RotorErrors:
+    """Rotors that differ from what the flight stack assumes.
+
+    thrust_scale: k_t,true / k_t,model per rotor (a vehicles.RotorAllocator plant) or per quadrotor (the carrier's
+    CarrierActuators: its four rotors share one scale), () = none: a commanded thrust f gives s f, and the range too
+    (the limit is the motor's top speed); the rotor's yaw drag k_m w^2 follows its speed, so it stays. time_constant
+    (s): every rotor's thrust (and drag) follows its command through a first-order lag (0 = none)."""
+
+    thrust_scale: tuple[float, ...] = ()
+    time_constant: float = 0.0
+
+    def __post_init__(self) -> None:
+        scales = self.thrust_scale
+        if not (isinstance(scales, tuple | list) and len(scales) == 0):
+            scales = ROTOR_ERROR_BOUNDS["thrust_scale"].check_all("RotorErrors.thrust_scale", scales)
+        object.__setattr__(self, "thrust_scale", tuple(scales))
+        object.__setattr__(self, "time_constant",
+                           ROTOR_ERROR_BOUNDS["time_constant"].check("RotorErrors.time_constant", self.time_constant))
+
+
+class ImperfectRotors:
+    """Nominal actuators (allocation.CarrierActuators or vehicles.RotorAllocator) with :class:`RotorErrors`.
+
+    ``produced(command)``: the nominal [T, tau] (what the stack believes, reported by the plant). ``acting(command,
+    dt)``: the [T, tau] the body feels over the next dt s: per rotor, the nominally clipped thrust through the lag
+    (exact first-order response to a command held over dt, averaged over it; the first call starts at the command),
+    times its thrust scale in the thrust rows (T, tau_x, tau_y) and unscaled in the drag row (tau_z)."""
+
+    def __init__(self, nominal, errors: RotorErrors) -> None:
+        if isinstance(nominal, CarrierActuators):
+            limits = nominal.limits
+            self._matrix = nominal.allocator.gamma @ np.kron(np.eye(2), limits.mixer)
+            self._forces = lambda command: limits.rotor_forces(command).reshape(8)
+            per_scale, what = 4, "2 (one per quadrotor)"
+        elif isinstance(nominal, RotorAllocator):
+            rotors = nominal.vehicle.rotors
+            lo, hi = np.array([r.min_thrust for r in rotors]), np.array([r.max_thrust for r in rotors])
+            self._matrix = nominal.vehicle.rotor_matrix()
+            self._forces = lambda command: np.clip(np.asarray(command, dtype=float), lo, hi)
+            per_scale, what = 1, f"{len(rotors)} (one per rotor)"
+        else:
+            raise ValueError(f"ImperfectRotors: needs CarrierActuators or a vehicles.RotorAllocator, got {nominal!r}")
+        n = self._matrix.shape[1]
+        scale = errors.thrust_scale or (1.0,) * (n // per_scale)
+        if len(scale) * per_scale != n:
+            raise ValueError(f"RotorErrors.thrust_scale: expected {what} values, got {len(scale)}")
+        self.nominal, self.errors = nominal, errors
+        self._scale = np.repeat(scale, per_scale)
+        self._lagged: np.ndarray | None = None  # per-rotor thrust (N, nominal units) at the end of the last step
+
+    def produced(self, command) -> np.ndarray:
+        return self.nominal.produced(command)
+
+    def acting(self, command, dt: float) -> np.ndarray:
+        target, tau = self._forces(command), self.errors.time_constant
+        if tau > 0 and self._lagged is not None:
+            decay = math.exp(-dt / tau)
+            mean = target + (self._lagged - target) * (tau / dt * -math.expm1(-dt / tau))
+            self._lagged = target + (self._lagged - target) * decay
+        else:
+            mean = self._lagged = target
+        m = self._matrix
+        return np.concatenate([m[:3] @ (self._scale * mean), m[3:] @ mean])
 
 
 @dataclass(frozen=True)
@@ -64,22 +184,24 @@ class RigidBodyPlant:
     """Eq. 5: m p'' = R T e3 - m g e3 + f_ex ; I w' = tau - w x I w + M_body, M_body = R^T torque_world."""
 
     def __init__(self, params: VehicleParams = VehicleParams(), state: PlantState | None = None,
-                 substeps: int = 2, actuators=None, com_offset=(0.0, 0.0, 0.0)) -> None:
-        """params: the rigid body (mass, inertia, g); actuators: ``produced(command) -> [T, tau]`` after saturation
-        (default: the paper's two quadrotors of params, allocation.CarrierActuators; a vehicles.RotorAllocator for
-        any multirotor, commanded with per-rotor thrusts). com_offset (body FLU, m): where the true CoM is relative
-        to the point the actuators' [T, tau] refer to (a shifted payload): about the CoM the thrust then has the
-        moment -c x (0, 0, T), which the body feels but ``step`` does not report (it returns the [T, tau] produced
-        about the nominal point: what the flight stack knows)."""
+                 substeps: int = 2, actuators=None, com_offset=(0.0, 0.0, 0.0),
+                 rotor_errors: RotorErrors | None = None) -> None:
+        """params: the rigid body (mass, inertia, g: a model.VehicleParams, or a vehicles.RigidBodyParams with
+        ``actuators`` given); actuators: ``produced(command) -> [T, tau]`` after saturation (default: the paper's two
+        quadrotors of params, allocation.CarrierActuators; a vehicles.RotorAllocator for any multirotor, commanded
+        with per-rotor thrusts). com_offset (body FLU, m), 3 values or a :class:`ShiftingCom` (evaluated at the start
+        of each step): where the true CoM is relative to the point the actuators' [T, tau] refer to (a shifted
+        payload): about the CoM the thrust then has the moment -c x (0, 0, T), which the body feels but ``step`` does
+        not report (it returns the [T, tau] produced about the nominal point: what the flight stack knows).
+        rotor_errors: what the rotors really produce (:class:`ImperfectRotors`); ``step`` still reports the nominal."""
         if substeps < 1:
             raise ValueError(f"RigidBodyPlant: substeps must be >= 1, got {substeps}")
-        offset = np.asarray(com_offset, dtype=float)
-        if offset.shape != (3,) or not np.all(np.isfinite(offset)) or np.abs(offset).max() > 1.0:
-            raise ValueError(f"RigidBodyPlant: com_offset must be 3 finite values within 1 m, got {com_offset}")
-        self.com_offset = tuple(offset.tolist())
+        self.com_offset = com_offset if isinstance(com_offset, ShiftingCom) else _com("RigidBodyPlant", "com_offset",
+                                                                                      com_offset)
         self.params = params
         self.substeps = substeps
         self.actuators = CarrierActuators(params) if actuators is None else actuators
+        self.rotors = None if rotor_errors is None else ImperfectRotors(self.actuators, rotor_errors)
         if isinstance(self.actuators, CarrierActuators):  # the carrier's rotors and allocator (component view)
             self.limits, self.allocator = self.actuators.limits, self.actuators.allocator
         self._inertia = np.asarray(params.inertia, dtype=float)
@@ -117,10 +239,12 @@ class RigidBodyPlant:
 
     def step(self, u_q: np.ndarray, dt: float, human: HumanWrench = no_push) -> np.ndarray:
         """Advance by dt (s) under the actuator commands u_q (the carrier: per-UAV, eq. 7); returns the total
-        [T, tau] produced after rotor saturation, which is what acted on the body."""
+        [T, tau] produced after rotor saturation, as the flight stack knows it: what acted on the body unless
+        rotor_errors or a CoM offset make the body feel something else."""
         u = self.actuators.produced(u_q)
-        uf = u.tolist()
-        cx, cy, _ = self.com_offset
+        uf = (u if self.rotors is None else self.rotors.acting(u_q, dt)).tolist()
+        com = self.com_offset
+        cx, cy, _ = com.at(self.time) if isinstance(com, ShiftingCom) else com
         if cx or cy:  # torque about the true CoM: tau - c x (0, 0, T)
             uf = [uf[0], uf[1] - cy * uf[0], uf[2] + cx * uf[0], uf[3]]
         h = dt / self.substeps

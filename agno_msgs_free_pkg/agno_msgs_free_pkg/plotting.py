@@ -272,3 +272,38 @@ def write_flight_figures(t: np.ndarray, estimates: Mapping[str, np.ndarray], u: 
         ax.legend(loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=7, frameon=False)
     fig.savefig(paths[1], dpi=_DPI)
     return paths
+
+
+def write_batch_figures(rows: Sequence[Mapping[str, float]], names: Sequence[str],
+                        varied: Mapping[str, Sequence[str]], title: str, out_dir: Path) -> list[Path]:
+    """A Monte-Carlo batch (agno_msgs_free_pkg.batch): ``boxplots.png``, each channel's RMSE per estimator (rows'
+    ``rmse_<name>_<channel>``, whiskers p1-p99), and ``rmse_vs_<perturbation>.png``: each RMSE against each column of
+    the perturbation (``varied``: perturbation -> its columns in the rows). Non-finite RMSEs are left out."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    colours = _colours(list(names))
+    fig = Figure(figsize=(4 * len(CHANNELS), 4), layout="constrained")
+    for ax, c, unit in zip(fig.subplots(1, len(CHANNELS)), CHANNELS, _UNITS):
+        data = [np.array([v for v in (row[f"rmse_{n}_{c}"] for row in rows) if np.isfinite(v)]) for n in names]
+        ax.boxplot(data, tick_labels=list(names), whis=(1, 99))
+        ax.set_title(f"RMSE {c} [{unit}]")
+        ax.tick_params(axis="x", labelrotation=30)
+    fig.suptitle(f"{title} (whiskers p1-p99)")
+    written = [out_dir / "boxplots.png"]
+    fig.savefig(written[-1], dpi=110)
+    for perturbation, columns in varied.items():
+        fig = Figure(figsize=(4 * len(CHANNELS), 3 * len(columns)), layout="constrained")
+        axes = fig.subplots(len(columns), len(CHANNELS), squeeze=False)
+        for i, column in enumerate(columns):
+            x = np.array([row[column] for row in rows], dtype=float)
+            for j, (c, unit) in enumerate(zip(CHANNELS, _UNITS)):
+                for n in names:
+                    axes[i, j].scatter(x, [row[f"rmse_{n}_{c}"] for row in rows], s=8, alpha=0.6, color=colours[n],
+                                       label=n)
+                axes[i, j].set_xlabel(column)
+                axes[i, j].set_ylabel(f"RMSE {c} [{unit}]")
+        axes[0, 0].legend(fontsize="small")
+        fig.suptitle(f"{title}: RMSE against {perturbation}")
+        written.append(out_dir / f"rmse_vs_{perturbation}.png")
+        fig.savefig(written[-1], dpi=110)
+    return written

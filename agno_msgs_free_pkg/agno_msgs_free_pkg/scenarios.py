@@ -2,7 +2,8 @@
 
 A scenario is a table of keyframes (t [s], f_x, f_y, f_z [N, world ENU], m_z [N m, about world z]),
 linearly interpolated: a level is two keyframes with the same values, a push onset is a short ramp.
-Built in: ``SCENARIOS``; from a YAML file: :func:`load_scenario`, in this shape::
+Built in: ``SCENARIOS``; seeded random paper70-like tables: :func:`random_pushes` (within :class:`PushBounds`);
+from a YAML file: :func:`load_scenario`, in this shape::
 
     name: side_push                  # optional (default: the file name without extension)
     keyframes:                       # required: [t, f_x, f_y, f_z, m_z]; t from 0 s, increasing
@@ -148,6 +149,123 @@ class Scenario:
         last = (duration, *(np.interp(duration, table[:, 0], table[:, i]) for i in range(1, 5)))
         return Scenario(f"{self.name}[:{duration:g}s]", tuple(keep) + (tuple(float(v) for v in last),),
                         tuple(p for p in self.phases if p[0] < duration))
+
+
+HUMAN_MARGIN = 1.5
+"""random_pushes' default bounds are paper70's extremes times this: pushes a little beyond the profile the paper
+flew, still a hand's (a few newtons, rising within tenths of a second)."""
+
+
+@dataclass(frozen=True)
+class PushBounds:
+    """Limits of a random push table: per-axis |f_x|, |f_y|, |f_z| (N) and |f| (N, world), |m_z| (N m), how fast the
+    force and the torque may change (|df/dt| N/s, |dm_z/dt| N m/s, over every ramp) and the shortest ramp (s).
+    :meth:`paper70` derives them from PAPER70_KEYFRAMES (default: HUMAN_MARGIN times its extremes; the shortest ramp
+    is half of its shortest, 0.4 s: a hand can rise within 0.2 s)."""
+
+    force: tuple[float, float, float]
+    force_norm: float
+    torque: float
+    force_rate: float
+    torque_rate: float
+    min_ramp: float
+
+    def __post_init__(self) -> None:
+        values = (*self.force, self.force_norm, self.torque, self.force_rate, self.torque_rate, self.min_ramp)
+        if len(self.force) != 3 or not all(math.isfinite(v) and v > 0 for v in values):
+            raise ValueError(f"PushBounds: every bound must be finite and > 0, got {self}")
+
+    @classmethod
+    def paper70(cls, margin: float = HUMAN_MARGIN) -> PushBounds:
+        table = np.asarray(PAPER70_KEYFRAMES)
+        step = np.diff(table, axis=0)
+        moving = np.any(step[:, 1:] != 0, axis=1)
+        rates = np.abs(step[moving, 1:]) / step[moving, :1]
+        def clean(x) -> float:  # keyframe times in binary: 32.4 - 32.0 is 0.39999999999999858
+            return round(float(x), 9)
+
+        return cls(force=tuple(clean(margin * v) for v in np.abs(table[:, 1:4]).max(axis=0)),
+                   force_norm=clean(margin * np.linalg.norm(table[:, 1:4], axis=1).max()),
+                   torque=clean(margin * np.abs(table[:, 4]).max()),
+                   force_rate=clean(margin * np.linalg.norm(rates[:, :3], axis=1).max()),
+                   torque_rate=clean(margin * rates[:, 3].max()),
+                   min_ramp=clean(step[moving, 0].min() / 2))
+
+
+PUSH_KINDS = ("step", "ramp", "reversal", "burst")
+"""random_pushes' segments: step (1-2 force axes, a fast onset), ramp (one force axis, a slow 1.5-3 s rise),
+reversal (a level, then its opposite: the current level if there is one), burst (coupled force-torque: force on
+1-2 horizontal axes with m_z, then a release)."""
+
+
+def random_pushes(rng: np.random.Generator, duration: float = 70.0, bounds: PushBounds | None = None,
+                  name: str = "random") -> Scenario:
+    """A seeded paper70-like keyframe table of ``duration`` s (>= 2): a quiet start (0.3-1 s), then PUSH_KINDS
+    segments chosen at random (levels held 0.5-4 s, a reversal's 0.5-1.5 s), after each one a release to zero half
+    the time (then 0.5-3 s quiet), and a quiet tail (the last min(2, duration / 5) s). Every level and ramp keeps
+    ``bounds`` (default PushBounds.paper70()): levels are uniform within the per-axis bounds, scaled down into
+    |f| <= force_norm; a ramp lasts at least min_ramp and long enough for the rate bounds. Each segment is a phase
+    labelled with its kind."""
+    if not (math.isfinite(duration) and duration >= 2.0):
+        raise ValueError(f"random_pushes: duration must be finite and >= 2 s, got {duration}")
+    b = PushBounds.paper70() if bounds is None else bounds
+    zero = (0.0, 0.0, 0.0, 0.0)
+    end = duration - min(2.0, duration / 5)
+    t = float(rng.uniform(0.3, 1.0))
+    rows, phases, level, release = [(0.0, *zero), (t, *zero)], [], zero, 0.0
+
+    def draw_level(axes: int, horizontal: bool, torque: bool) -> tuple[float, ...]:
+        chosen = rng.choice(2 if horizontal else 3, size=axes, replace=False).tolist()
+        f = [float(rng.uniform(-b.force[i], b.force[i])) if i in chosen else 0.0 for i in range(3)]
+        norm = math.sqrt(sum(v * v for v in f))
+        if norm > b.force_norm:
+            f = [v * b.force_norm / norm for v in f]
+        return (*f, float(rng.uniform(-b.torque, b.torque)) if torque else 0.0)
+
+    def ramp(old: tuple[float, ...], new: tuple[float, ...], low: float, high: float) -> float:
+        df = math.sqrt(sum((x - y) ** 2 for x, y in zip(new[:3], old[:3])))
+        return max(b.min_ramp, df / b.force_rate, abs(new[3] - old[3]) / b.torque_rate, float(rng.uniform(low, high)))
+
+    def targets(kind: str) -> list[tuple[tuple[float, ...], tuple[float, float], float]]:
+        """(level, ramp range s, longest hold s; 0 = not held) in order."""
+        fast = (b.min_ramp, max(b.min_ramp, 0.4))
+        if kind == "step":
+            return [(draw_level(int(rng.integers(1, 3)), False, False), fast, 4.0)]
+        if kind == "ramp":
+            return [(draw_level(1, False, False), (1.5, 3.0), 2.0)]
+        if kind == "reversal":
+            first = [] if any(level[:3]) else [(draw_level(int(rng.integers(1, 3)), True, False), fast, 1.5)]
+            reverse = first[0][0] if first else level
+            return first + [(tuple(-v for v in reverse), (0.4, 0.8), 1.5)]
+        return [(draw_level(int(rng.integers(1, 3)), True, True), (0.4, 1.0), 3.0), (zero, (0.4, 1.0), 0.0)]
+
+    while True:
+        kind = PUSH_KINDS[int(rng.integers(len(PUSH_KINDS)))]
+        segment, t_end, current = [], t, level
+        for target, (low, high), hold in targets(kind):
+            t_end += ramp(current, target, low, high)
+            segment.append((t_end, *target))
+            if hold:
+                t_end += float(rng.uniform(0.5, hold))
+                segment.append((t_end, *target))
+            current = target
+        next_release = 0.0 if current == zero else ramp(current, zero, 0.4, 1.0)
+        if t_end + next_release > end:  # the segment and its release must end before the quiet tail
+            break
+        rows.extend(segment)
+        phases.append((t, t_end, kind))
+        t, level, release = t_end, current, next_release
+        if level != zero and rng.random() < 0.5:
+            t += release
+            rows.append((t, *zero))
+            level, quiet = zero, min(float(rng.uniform(0.5, 3.0)), end - t)
+            if quiet > 0:
+                t += quiet
+                rows.append((t, *zero))
+    if level != zero:
+        rows.append((t + release, *zero))
+    rows.append((duration, *zero))
+    return Scenario(name, tuple(rows), tuple(phases))
 
 
 SCENARIOS: dict[str, Scenario] = {

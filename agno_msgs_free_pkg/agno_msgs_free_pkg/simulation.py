@@ -11,6 +11,17 @@ directly but through lossy odometry and control links, each reacting as its ROS 
 (:class:`~agno_msgs_free_pkg.faults.EstimatorLinks`); estimates[name][k] is then the estimate that node has
 published by t_k (held when none arrived), and the admittance uses the driver's held estimate. The plant,
 controller and admittance links stay perfect, so only the estimators' view is faulty.
+
+With ``latency`` (a :class:`~agno_msgs_free_pkg.faults.OdometryLatency`) the odometry pipeline itself is late: the
+sample measured at t_j reaches every consumer at t_j + latency (+ jitter), in order. The estimators update on it when
+it arrives (stamp t_j, with the input applied over (t_{j-1}, t_j]: the plant's report, stamped when it started to
+apply, as a flight stack's input is), the driver's estimate moves the admittance (stamp t_j, converted to world with
+the sample's attitude) and the controller answers it (time t_j); its command holds until the next sample arrives,
+the hover command before the first. The loop runs every dt, so a sample is used at the first step at or after its
+arrival: without jitter a latency acts as its next multiple of dt. The plant, the truth and the eta/eta_meas columns
+stay at t_k (eta_meas[k] is the sample measured at t_k, whenever it arrives); estimates[name][k] is the newest
+estimate computed by t_k (zeros before the first) and odometry_stamp[k] the stamp of the newest sample that had
+arrived (NaN before the first).
 """
 
 from __future__ import annotations
@@ -22,15 +33,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .admittance import AdmittanceConfig, AdmittanceFilter
-from .allocation import ControlAllocator
+from .allocation import CarrierActuators, ControlAllocator
 from .control import FlightController
 from .estimators import make_estimator
-from .faults import EstimatorLinks, FaultConfig
+from .faults import DelayLine, EstimatorLinks, FaultConfig, OdometryLatency
 from .metrics import world_channels
 from .model import VehicleParams, hover_input
-from .plant import PlantState, RigidBodyPlant
+from .plant import PlantState, RigidBodyPlant, RotorErrors
 from .scenarios import MeasurementNoise, Scenario
-from .vehicles import RotorAllocator, Vehicle, scaled_controller_gains
+from .vehicles import RigidBodyParams, RotorAllocator, Vehicle, scaled_controller_gains
+
+MAX_TILT = 1.2  # rad (69 deg): a roll or pitch beyond it is a loop that has lost control
+
+
+class ClosedLoopDiverged(RuntimeError):
+    """The plant left control: a non-finite state, or roll or pitch beyond MAX_TILT."""
 
 
 @dataclass(frozen=True)
@@ -41,7 +58,9 @@ class SimulationLog:
     (t_{k-1}, t_k]; reference: eta_r; truth: [f world, M body]; truth_world/estimates_world[name]:
     [f_x, f_y, f_z, m_z world]; estimates[name]: [f world, M body]; us_per_step[name]: mean update cost;
     link_stats[name]: with faults, the node model's counts (faults.NodeModel.stats: samples, withheld,
-    re-initializations, exact/stale pairs, longest gap in s between published estimates), else empty.
+    re-initializations, exact/stale pairs, longest gap in s between published estimates), else empty;
+    odometry_stamp: stamp (s) of the newest odometry sample the estimators and the controller had by t_k (= t
+    without latency, NaN before the first arrival).
     """
 
     scenario: str
@@ -60,6 +79,7 @@ class SimulationLog:
     us_per_step: dict[str, float]
     phases: tuple[tuple[float, float, str], ...] = ()
     link_stats: dict[str, dict[str, float]] = field(default_factory=dict)
+    odometry_stamp: np.ndarray | None = None
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Flat name -> array mapping (for NPZ/CSV)."""
@@ -78,12 +98,13 @@ class MeasuredPlant:
 
     def __init__(self, scenario: Scenario, params: VehicleParams = VehicleParams(),
                  noise: MeasurementNoise | None = None, rng: np.random.Generator | None = None,
-                 substeps: int = 2, actuators=None, com_offset=(0.0, 0.0, 0.0)) -> None:
+                 substeps: int = 2, actuators=None, com_offset=(0.0, 0.0, 0.0),
+                 rotor_errors: RotorErrors | None = None) -> None:
         if noise is not None and rng is None:
             raise ValueError("MeasuredPlant: noise needs an rng (numpy.random.Generator)")
         self.scenario, self.noise, self.rng = scenario, noise, rng
         self.plant = RigidBodyPlant(params, PlantState.at_rest(), substeps=substeps, actuators=actuators,
-                                    com_offset=com_offset)
+                                    com_offset=com_offset, rotor_errors=rotor_errors)
 
     def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(eta, eta_dot) true and as measured (equal without noise), for the current state."""
@@ -104,7 +125,9 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
                     progress: Callable[[float], None] | None = None,
                     faults: FaultConfig | None = None, fault_rng: np.random.Generator | None = None,
                     model: VehicleParams | None = None, driver_offset=None,
-                    com_offset=(0.0, 0.0, 0.0)) -> SimulationLog:
+                    com_offset=(0.0, 0.0, 0.0), body: RigidBodyParams | None = None,
+                    rotor_errors: RotorErrors | None = None, latency: OdometryLatency | None = None,
+                    latency_rng: np.random.Generator | None = None) -> SimulationLog:
     """Run ``scenario`` in closed loop; see the module docstring. rng is required when noise is given,
     fault_rng (its own stream, so faults leave the noise draws unchanged) when faults are. ``params`` is the
     plant: the paper's carrier (model.VehicleParams) or any vehicles.Vehicle with rotors (its rotors are then the
@@ -112,22 +135,35 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
     ``model`` (default: params, of the same kind) what the estimators, the controller and the allocator assume (model
     mismatch); ``driver_offset`` (6 values, [f world N, M body N m]) is subtracted from the driver's estimate before
     the admittance, as the estimator node's calibrated ``wrench_offset`` (the logged estimates stay raw);
-    ``com_offset`` (body m) shifts the plant's true CoM from where the model has it (RigidBodyPlant)."""
+    ``com_offset`` (body m; 3 values, or a plant.ShiftingCom: a payload that slides) shifts the plant's true CoM from
+    where the model has it (RigidBodyPlant). Model mismatch at the plant, each None = none: ``body`` (mass kg,
+    inertia kg m^2, g: a vehicles.RigidBodyParams) the rigid body the plant integrates instead of params' (params'
+    rotors and geometry stay: a payload heavier or distributed otherwise); ``rotor_errors`` (plant.RotorErrors) what
+    the rotors really produce. ``latency`` (faults.OdometryLatency; jitter needs ``latency_rng``, its own stream): the
+    odometry pipeline's delay (module docstring); it is refused together with faults (their links model a node's own
+    view, not a late pipeline)."""
     if faults is not None and fault_rng is None:
         raise ValueError("run_closed_loop: faults need a fault_rng (numpy.random.Generator)")
+    if faults is not None and latency is not None:
+        raise ValueError("run_closed_loop: latency and faults together are not modelled; give the estimators' link "
+                         "its delay in FaultConfig instead")
+    if body is not None:
+        body = RigidBodyParams(body.mass, tuple(body.inertia), body.g)  # validated: finite, > 0
     names = list(dict.fromkeys([driver, *estimators]))
     model = params if model is None else model
     if isinstance(params, Vehicle):
-        loop = MeasuredPlant(scenario, params.to_params(), noise, rng, actuators=RotorAllocator(params),
-                             com_offset=com_offset)
+        rigid, actuators = params.to_params(), RotorAllocator(params)
         allocator = RotorAllocator(model)
         controller = FlightController(model.to_params(), *scaled_controller_gains(model))
-        body = model.to_params()
+        assumed = model.to_params()
     else:
-        loop = MeasuredPlant(scenario, params, noise, rng, com_offset=com_offset)
+        # The carrier builds its own actuators from params, unless another rigid body needs them given.
+        rigid, actuators = params, None if body is None else CarrierActuators(params)
         allocator = ControlAllocator(model)
         controller = FlightController(model)
-        body = model
+        assumed = model
+    loop = MeasuredPlant(scenario, rigid if body is None else body, noise, rng, actuators=actuators,
+                         com_offset=com_offset, rotor_errors=rotor_errors)
     plant = loop.plant
     offset = np.zeros(6) if driver_offset is None else np.asarray(driver_offset, dtype=float).reshape(6)
     options = estimator_options or {}
@@ -138,35 +174,49 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
             (("eta", 6), ("eta_dot", 6), ("eta_meas", 6), ("eta_dot_meas", 6), ("u", 4), ("reference", 6),
              ("truth", 6), ("truth_world", 4))}
     est = {name: np.zeros((steps, 6)) for name in names}
+    stamps = np.full(steps, np.nan)
     cost = dict.fromkeys(names, 0.0)
-    u = hover_input(body)
+    u = hover_input(assumed)
     links = None if faults is None else EstimatorLinks(faults, fault_rng, bank, u, dt)
+    pipeline = None if latency is None else DelayLine(latency, latency_rng, dt)
+    # Before the first odometry arrives (latency only) nothing has an estimate and the controller holds hover.
+    newest, stamp = {name: np.zeros(6) for name in names}, np.nan
+    ref, u_q = filt.reference(), allocator.allocate_within(hover_input(assumed))
     for k in range(steps):
         t = k * dt
         eta, eta_dot, eta_m, eta_dot_m = loop.measure()
         truth = plant.true_wrench(scenario.wrench)
-        if links is None:
-            for name, estimator in bank.items():
-                start = time.perf_counter()
-                est[name][k] = estimator.update(t, eta_m, eta_dot_m, u)
-                cost[name] += time.perf_counter() - start
-        else:
-            links.send_odometry(t, eta_m, eta_dot_m)
-            for name, node in links.nodes.items():
-                est[name][k] = node.estimate
-        ref = filt.update(t, world_channels(est[driver][k] - offset, eta_m[3:]))
-        u_q = allocator.allocate_within(controller.update(t, eta_m, eta_dot_m, ref))
         for key, value in (("eta", eta), ("eta_dot", eta_dot), ("eta_meas", eta_m), ("eta_dot_meas", eta_dot_m),
-                           ("u", u), ("reference", ref.eta), ("truth", truth),
-                           ("truth_world", world_channels(truth, eta[3:]))):
+                           ("u", u), ("truth", truth), ("truth_world", world_channels(truth, eta[3:]))):
             cols[key][k] = value
+        for j in [k] if pipeline is None else pipeline.arrived(k):
+            t_j, eta_j, eta_dot_j = j * dt, cols["eta_meas"][j], cols["eta_dot_meas"][j]
+            if links is None:
+                for name, estimator in bank.items():
+                    start = time.perf_counter()
+                    newest[name] = estimator.update(t_j, eta_j, eta_dot_j, cols["u"][j])
+                    cost[name] += time.perf_counter() - start
+            else:
+                links.send_odometry(t_j, eta_j, eta_dot_j)
+                newest = {name: node.estimate for name, node in links.nodes.items()}
+            ref = filt.update(t_j, world_channels(newest[driver] - offset, eta_j[3:]))
+            u_q = allocator.allocate_within(controller.update(t_j, eta_j, eta_dot_j, ref))
+            stamp = t_j
+        stamps[k] = stamp
+        for name in names:
+            est[name][k] = newest[name]
+        cols["reference"][k] = ref.eta
         u = loop.step(u_q, dt)
         if links is not None:
             links.send_control(t, u)
         if progress is not None:
             progress((k + 1) / steps)
-    if not np.all(np.isfinite(cols["eta"])) or np.max(np.abs(cols["eta"][:, 3:5])) > 1.2:
-        raise RuntimeError(f"closed loop diverged on {scenario.name!r} (driver {driver!r})")
+    lost = ~np.all(np.isfinite(cols["eta"]), axis=1) | np.any(np.abs(cols["eta"][:, 3:5]) > MAX_TILT, axis=1)
+    if lost.any():
+        k = int(np.argmax(lost))
+        raise ClosedLoopDiverged(f"closed loop diverged on {scenario.name!r} (driver {driver!r}): roll, pitch "
+                                 f"{float(cols['eta'][k, 3]):.3g}, {float(cols['eta'][k, 4]):.3g} rad at t = "
+                                 f"{k * dt:.2f} s (limit {MAX_TILT:g} rad)")
     if links is not None:
         cost = {name: node.seconds for name, node in links.nodes.items()}
     # World-frame estimates use the measured attitude: that is all an estimator (or a ROS node) knows.
@@ -174,5 +224,5 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
              for name in names}
     return SimulationLog(scenario.name, driver, np.arange(steps) * dt, estimates=est, estimates_world=world,
                          us_per_step={name: 1e6 * c / steps for name, c in cost.items()},
-                         phases=scenario.phases, **cols,
+                         phases=scenario.phases, **cols, odometry_stamp=stamps,
                          link_stats={} if links is None else {n: node.stats() for n, node in links.nodes.items()})
