@@ -53,6 +53,24 @@ def raw_messages(bag, storage) -> dict[str, list[tuple[int, bytes]]]:
     return out
 
 
+def file_order(bag, storage) -> list[tuple[str, int]]:
+    """(topic, header or clock stamp ns) of every message in the order the file holds them (a player's order)."""
+    if storage == "mcap":
+        (path,) = bag.glob("*.mcap")
+        with path.open("rb") as stream:
+            items = [(c.topic, m.data) for _, c, m in make_reader(stream).iter_messages(log_time_order=False)]
+    else:
+        (path,) = bag.glob("*.db3")
+        with sqlite3.connect(path) as db:
+            items = db.execute("SELECT topics.name, messages.data FROM messages JOIN topics ON messages.topic_id = "
+                               "topics.id ORDER BY messages.id").fetchall()
+    out = []
+    for topic, raw in items:
+        msg = deserialize_message(bytes(raw), TYPES[topic])
+        out.append((topic, msg.clock.sec * NS + msg.clock.nanosec if topic == "/clock" else stamp_ns(msg)))
+    return out
+
+
 def decoded(bag, storage):
     return {topic: [(t, deserialize_message(raw, TYPES[topic])) for t, raw in items]
             for topic, items in raw_messages(bag, storage).items()}
@@ -114,10 +132,15 @@ def test_the_bag_holds_rep105_odometry_stamped_controls_and_clock(tmp_path, stor
         # column (-cos(phi) sin(theta), sin(phi), cos(phi) cos(theta)) * 0.3 (erratum 2).
         np.testing.assert_allclose([v.x, v.y, v.z], [0.0, -math.cos(0.1), math.sin(0.1)], atol=1e-12)
         np.testing.assert_allclose([w.x, w.y, w.z], [0.0, 0.3 * math.sin(0.1), 0.3 * math.cos(0.1)], atol=1e-12)
-    # Without control_t: u[k] stamped t_{k-1} (applied over (t_{k-1}, t_k]), none for row 0; frame base_link,
-    # force.z = T; each after the odometry it follows.
+    # u[k] stamped t_{k-1} (applied over (t_{k-1}, t_k]), none for row 0; frame base_link, force.z = T; in the
+    # file after odometry k-1 and before odometry k, as the node pairs them (StampPairing "previous").
     control = msgs["/agno/control"]
     assert [stamp_ns(m) for _, m in control] == [t for t, _ in control] == t_ns[:-1]
+    state = [(topic, stamp) for topic, stamp in file_order(tmp_path / "bag", storage) if topic != "/agno/rotor_input"]
+    expected = [("/agno/odom", t_ns[0]), ("/clock", t_ns[0])]
+    for k in range(1, 10):
+        expected += [("/agno/control", t_ns[k - 1]), ("/agno/odom", t_ns[k]), ("/clock", t_ns[k])]
+    assert state == expected
     for k, (_, m) in enumerate(control, start=1):
         got = [m.wrench.force.z, m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z]
         np.testing.assert_array_equal(got, log.run.u[k])  # NaN included (row 6)
@@ -145,23 +168,29 @@ def test_read_bag_run_gives_the_log_back(tmp_path, storage):
     np.testing.assert_allclose(run.control_t[1:], log.run.t[[k - 1 for k in kept[1:]]], rtol=0, atol=1e-12)
 
 
-def test_a_logs_control_stamps_are_written_once_each_and_read_back(tmp_path):
-    """ESC telemetry at 25 Hz beside 50-Hz odometry: control_t holds each stamp over two rows."""
+def test_a_logs_own_control_stamps_give_way_to_the_nodes_pairing(tmp_path):
+    """ESC telemetry at 25 Hz beside 50-Hz odometry, 4 ms before every other sample, none before row 2: each row
+    from 2 on gets a control of its own stamped at the previous sample (what the live node pairs it with), rows
+    0 and 1 none (no control in force yet)."""
     log = small_log()
     t = log.run.t
-    control_t = np.array([t[k - k % 2] - 0.004 for k in range(10)])  # 4 ms before every other sample
+    control_t = np.array([np.nan, np.nan, *(t[k - k % 2] - 0.004 for k in range(2, 10))])
     u = log.run.u.copy()
-    u[1::2] = u[0::2]  # the same control, held over two rows
+    u[3::2] = u[2::2]  # the same control, held over two rows
     held = FlightLog(RecordedRun(t, log.run.eta, log.run.eta_dot, u, name="held", control_t=control_t), X500)
     counts = write_flight_bag(held, tmp_path / "bag")
     control = decoded(tmp_path / "bag", "mcap")["/agno/control"]
-    distinct = sorted(set(control_t.tolist()))
-    assert counts["/agno/control"] == len(distinct) == 5
-    assert [stamp_ns(m) for _, m in control] == [round(c * NS) for c in distinct]
-    run, _, _ = read_bag_run(tmp_path / "bag", vehicle=X500.to_params())
-    kept = [k for k in range(10) if k != 4]
-    np.testing.assert_allclose(run.control_t, control_t[kept], rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(run.u, u[kept])  # row 0's control too (stamped before it)
+    t_ns = [round(x * NS) for x in t]
+    assert counts["/agno/control"] == 8 and [stamp_ns(m) for _, m in control] == t_ns[1:9]
+    for k, (_, m) in enumerate(control, start=2):
+        np.testing.assert_array_equal([m.wrench.force.z, m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z],
+                                      u[k])
+    run, _, refused = read_bag_run(tmp_path / "bag", vehicle=X500.to_params())
+    kept = [k for k in range(10) if k != 4]  # row 4's NaN odometry is refused, its stamp still pairs row 5
+    assert refused == {"odometry_non_finite": 1}
+    np.testing.assert_allclose(run.control_t, [np.nan, np.nan, *(t[k - 1] for k in kept[2:])], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(run.u[2:], u[kept[2:]])
+    np.testing.assert_array_equal(run.u[:2], [[X500.mass * X500.g, 0.0, 0.0, 0.0]] * 2)  # hover: no control yet
 
 
 def test_a_log_before_time_zero_or_with_bad_rotor_speeds_is_refused(tmp_path):
@@ -178,12 +207,20 @@ def test_a_log_whose_time_steps_back_is_written_in_its_own_order(tmp_path):
     log = small_log()
     t = log.run.t.copy()
     t[5:] -= 0.5  # a restart: stamps step back at row 5
+    t[8] = t[7]  # and row 8 re-sends row 7
     write_flight_bag(FlightLog(RecordedRun(t, log.run.eta, log.run.eta_dot, log.run.u, name="restart"), X500),
                      tmp_path / "bag")
-    odom = decoded(tmp_path / "bag", "mcap")["/agno/odom"]
-    assert [stamp_ns(m) for _, m in odom] == [round(x * NS) for x in t]
+    msgs = decoded(tmp_path / "bag", "mcap")
+    odom = msgs["/agno/odom"]
+    t_ns = [round(x * NS) for x in t]
+    assert [stamp_ns(m) for _, m in odom] == t_ns
     bag_times = [bag_time for bag_time, _ in odom]
     assert bag_times == sorted(bag_times) and bag_times[5] == bag_times[4]  # the recorder's clock never goes back
+    # A control per step forward: none for the restart (row 5: its first update takes the hover input) nor the
+    # re-send (row 8: ignored by the node); row 9's is stamped t_8 = t_7, once.
+    forward = [1, 2, 3, 4, 6, 7, 9]
+    assert [stamp_ns(m) for _, m in msgs["/agno/control"]] == [t_ns[k - 1] for k in forward]
+    assert [m.wrench.force.z for _, m in msgs["/agno/control"]] == [log.run.u[k, 0] for k in forward]
 
 
 def test_played_into_a_live_estimator_the_bag_gives_the_offline_estimates(tmp_path):
@@ -224,16 +261,19 @@ def test_a_px4_ulog_becomes_a_bag_that_reads_back_sample_for_sample(tmp_path):
     np.testing.assert_allclose(run.eta, log.run.eta[whole], rtol=0, atol=1e-12)
     np.testing.assert_allclose(run.eta_dot, log.run.eta_dot[whole], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(run.u[1:], log.run.u[whole][1:])
+    # each row's control is stamped at the log's previous row (refused or not), not when PX4 logged it (10 Hz)
+    previous = log.run.t[np.flatnonzero(whole)[1:] - 1]
+    np.testing.assert_allclose(run.control_t[1:], previous, rtol=0, atol=1e-12)
+    assert float(np.nanmax(log.run.t - log.run.control_t)) == pytest.approx(0.1, abs=1e-9)  # the log's own ages
 
 
-def test_a_mavros_bag_becomes_one_of_ours_with_its_control_stamps(tmp_path):
+def test_a_mavros_bag_becomes_one_of_ours_sample_for_sample(tmp_path):
     write_bag(tmp_path / "mavros", "mcap", mavros_messages())
     log = read_foreign_bag(tmp_path / "mavros", "mavros", X500)
     write_flight_bag(log, tmp_path / "ours")
     run, _, refused = read_bag_run(tmp_path / "ours", vehicle=X500.to_params())
-    whole = np.isfinite(log.run.eta).all(axis=1)
-    assert refused == {"odometry_non_finite": 1}
-    np.testing.assert_allclose(run.t, log.run.t[whole], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(run.eta, log.run.eta[whole], rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(run.u, log.run.u[whole])  # hover before the first ESC sample, then ESC wrenches
-    np.testing.assert_allclose(run.control_t, log.run.control_t[whole], rtol=0, atol=1e-9, equal_nan=True)
+    assert refused == {}  # the NaN odometry was dropped when the MAVROS bag was read
+    np.testing.assert_allclose(run.t, log.run.t, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.eta, log.run.eta, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(run.u, log.run.u)  # hover before the first ESC sample, then ESC wrenches
+    np.testing.assert_allclose(run.control_t[1:], log.run.t[:-1], rtol=0, atol=1e-9)  # the previous sample

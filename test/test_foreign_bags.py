@@ -10,7 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from agno_msgs_free_pkg.vehicles import load_vehicle
+from agno_sim_node.bag import main as agno_bag
 from agno_sim_node.foreign import (
+    bag_source,
     bag_typestore,
     esc_input,
     find_topic,
@@ -201,26 +203,26 @@ def test_a_mavros_bag_reads_without_mavros_msgs(tmp_path, storage):
     write_bag(tmp_path / "bag", storage, mavros_messages())
     log = read_foreign_bag(tmp_path / "bag", "mavros", X500)
     run = log.run
-    # Header stamps (not the receive times, 3 ms later), from the whole second T0 at or before the first sample.
-    t = DT * np.arange(N) / NS
-    np.testing.assert_array_equal(run.t, t)
-    assert dict(run.sources)["time"] == f"s = (header stamp - {T0} ns) * 1e-9: seconds from {T0 // NS} s of ROS time"
+    # Header stamps (not the receive times, 3 ms later), from the whole second T0 at or before the first sample;
+    # the NaN row is dropped, as the estimator node (and our own bags' reader) drops it.
     good = [k for k in range(N) if k != NAN_ROW]
+    t = DT * np.arange(N) / NS
+    np.testing.assert_array_equal(run.t, t[good])
+    assert dict(run.sources)["time"] == f"s = (header stamp - {T0} ns) * 1e-9: seconds from {T0 // NS} s of ROS time"
     # ENU pose as MAVROS gives it; body velocity (1, 0, 0.5) at yaw 90 deg is world (0, 1, 0.5); body rate z 0.5
     # at level attitude is psi_dot 0.5.
-    np.testing.assert_allclose(run.eta[good], [[1.0, 2.0, 3.0 + 0.1 * k, 0.0, 0.0, math.pi / 2] for k in good],
+    np.testing.assert_allclose(run.eta, [[1.0, 2.0, 3.0 + 0.1 * k, 0.0, 0.0, math.pi / 2] for k in good],
                                atol=1e-12)
-    np.testing.assert_allclose(run.eta_dot[good], [[0.0, 1.0, 0.5, 0.0, 0.0, 0.5]] * len(good), atol=1e-12)
-    assert np.isnan(run.eta[NAN_ROW]).all() and np.isnan(run.eta_dot[NAN_ROW]).all()  # kept, as NaN
+    np.testing.assert_allclose(run.eta_dot, [[0.0, 1.0, 0.5, 0.0, 0.0, 0.5]] * len(good), atol=1e-12)
     # u[k]: the ESC sample 10 ms before odometry k (the latest stamped before t_k); hover m g before the first.
     np.testing.assert_allclose(run.u[0], [2.0643077 * 9.81, 0.0, 0.0, 0.0], rtol=1e-12)
-    for k in range(1, N):
-        np.testing.assert_allclose(run.u[k], hand_esc_wrench(ESC_HIGH if k >= 6 else ESC_LOW), rtol=1e-12,
+    for row, k in enumerate(good[1:], start=1):
+        np.testing.assert_allclose(run.u[row], hand_esc_wrench(ESC_HIGH if k >= 6 else ESC_LOW), rtol=1e-12,
                                    atol=1e-15)
-    assert run.u[6, 0] == pytest.approx(sum(K_F * (2 * math.pi * r / 60) ** 2 for r in ESC_HIGH))  # 31.4 N
+    assert run.u[good.index(6), 0] == pytest.approx(sum(K_F * (2 * math.pi * r / 60) ** 2 for r in ESC_HIGH))
     # The stamp of each row's control (the node's control-age rule): 10 ms before the sample, none for row 0.
     assert math.isnan(run.control_t[0])
-    np.testing.assert_allclose(run.control_t[1:], t[1:] - 0.01, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(run.control_t[1:], t[good[1:]] - 0.01, rtol=0, atol=1e-6)
     # Flags: disarmed 0-1, armed on the ground 2-5, in the air from 6 (the thrust lifts there too).
     end = t[-1] + DT / NS
     expected = ((t[0], t[2], "disarmed"), (t[2], t[6], "on_ground"), (t[6], end, "airborne"))
@@ -228,7 +230,9 @@ def test_a_mavros_bag_reads_without_mavros_msgs(tmp_path, storage):
         assert [p[2] for p in phases] == [p[2] for p in expected]
         np.testing.assert_allclose([p[:2] for p in phases], [p[:2] for p in expected], rtol=0, atol=1e-6)
     sources = dict(run.sources)
-    assert "header stamps" in sources["odometry"] and "1 odometry_non_finite" in sources["odometry"]
+    assert "header stamps" in sources["odometry"]
+    assert "refused at conversion (dropped, as the estimator node refuses it): 1 odometry_non_finite" in sources[
+        "odometry"]
     assert "frame map / child base_link" in sources["odometry"]
     assert sources["input"].startswith("/uav1/mavros/esc_status/status ESC |rpm|")
     assert log.vehicle is X500
@@ -300,7 +304,7 @@ def test_errors_name_the_bag_topics_and_the_missing_definitions(tmp_path):
     write_bag(tmp_path / "two", "mcap", mavros_messages("/uav1") + mavros_messages("/uav2"))
     with pytest.raises(ValueError, match="topics in 2 namespaces end in mavros/local_position/odom"):
         read_foreign_bag(tmp_path / "two", "mavros", X500)
-    assert len(read_foreign_bag(tmp_path / "two", "mavros", X500, namespace="/uav2").run.t) == N
+    assert len(read_foreign_bag(tmp_path / "two", "mavros", X500, namespace="/uav2").run.t) == N - 1  # NaN row
     with pytest.raises(ValueError, match="source must be one of"):
         read_foreign_bag(tmp_path / "two", "ardupilot", X500)
 
@@ -410,18 +414,19 @@ US0, DT_US, N_PX4 = 10_000_000, 20_000, 12  # PX4 boot time of the first odometr
 MOTORS = (0.40, 0.45, 0.50, 0.55)  # actuator_motors control[0..3]: relative thrust
 
 
-def px4_messages(stamped: bool = True):
+def px4_messages(stamped: bool = True, bridge: str = "/fmu/out/{}"):
     """A 50-Hz PX4 run through the uXRCE-DDS bridge: vehicle_odometry (NED (1, 2, -3) facing north, flying north
     at 1 m/s, yaw rate 0.2 rad/s FRD), ESC rpm and actuator_motors 5 ms before each sample, vehicle_status_v4
     (message version 4) armed from sample 3, the land detector's landed until sample 6. Receive times: 1.7e9 s of
-    ROS time + PX4 time + 2 ms. ``stamped`` False: every PX4 stamp zero (a bridge that fills none)."""
+    ROS time + PX4 time + 2 ms. ``stamped`` False: every PX4 stamp zero (a bridge that fills none). ``bridge``:
+    the ROS 2 name of a uORB topic (a namespace, or PX4 <= 1.13's microRTPS /fmu/{}/out)."""
     f32, out = np.float32, []
 
     def stamp(us: int) -> int:
         return us if stamped else 0
 
     def add(topic, msgtype, us, msg):
-        out.append((f"/fmu/out/{topic}", msgtype, T0 + us * 1000 + 2_000_000, msg))
+        out.append((bridge.format(topic), msgtype, T0 + us * 1000 + 2_000_000, msg))
 
     add("vehicle_status_v4", "px4_msgs/msg/VehicleStatus", US0 - 1000,
         make_default("px4_msgs/msg/VehicleStatus", timestamp=stamp(US0 - 1000), arming_state=1))
@@ -489,3 +494,40 @@ def test_px4_errors_list_the_bag_topics(tmp_path):
     write_bag(tmp_path / "no_odom", "mcap", [m for m in px4_messages() if "odometry" not in m[0]])
     with pytest.raises(ValueError, match=r"no odometry.*the bag's topics: \['/fmu/out/actuator_motors'"):
         read_foreign_bag(tmp_path / "no_odom", "px4", X500)
+
+
+# --------------------------------------------------------------------------- agno-bag eval tells them apart
+
+def test_bag_source_knows_px4_and_mavros_names_in_any_namespace():
+    assert bag_source(["/fmu/out/vehicle_odometry"]) == "px4"
+    assert bag_source(["/uav1/fmu/out/vehicle_local_position", "/uav1/fmu/out/vehicle_attitude"]) == "px4"
+    assert bag_source(["/fmu/out/vehicle_status_v4"]) == "px4"  # a PX4 >= 1.16 message version
+    assert bag_source(["/fmu/vehicle_odometry/out"]) == "px4"  # microRTPS, PX4 <= 1.13
+    assert bag_source(["/uav1/fmu/out/vehicle_odometry", "/uav2/fmu/out/vehicle_odometry"]) == "px4"  # 2 vehicles
+    assert bag_source(["/uav2/mavros/local_position/odom", "/uav2/mavros/state"]) == "mavros"
+    assert bag_source(["/mavros/esc_status/status"]) == "mavros"
+    assert bag_source(["/agno/odom", "/agno/control", "/fmu/out/no_such_topic", "/x/mavros_local"]) is None
+
+
+@pytest.mark.parametrize("bridge", ["/uav1/fmu/out/{}", "/uav1/fmu/{}/out"], ids=["namespaced", "microRTPS"])
+def test_eval_reads_a_namespaced_px4_bag_by_its_topics(tmp_path, capsys, bridge):
+    write_bag(tmp_path / "bag", "mcap", px4_messages(bridge=bridge))
+    assert agno_bag(["eval", str(tmp_path / "bag"), "--vehicle", "x500", "--estimators", "agno", "--no-figures",
+                     "--out", str(tmp_path / "out")]) == 0
+    text = capsys.readouterr().out
+    assert f"bag: {tmp_path / 'bag'}: {bridge.format('vehicle_odometry')} (px4_msgs/msg/VehicleOdometry)" in text
+    assert "input: actuator_motors:" in text and "vehicle x500 (2.06431 kg)" in text
+    t = (US0 - 9_000_000 + DT_US * np.arange(N_PX4)) * 1e-6  # timestamp_sample, as read_foreign_bag reads it
+    np.testing.assert_allclose(np.load(tmp_path / "out" / "log.npz")["t"], t, rtol=0, atol=1e-12)
+
+
+def test_eval_reads_a_mavros_bag_and_prints_the_refused_odometry(tmp_path, capsys):
+    write_bag(tmp_path / "bag", "sqlite3", mavros_messages())
+    assert agno_bag(["eval", str(tmp_path / "bag"), "--vehicle", "x500", "--estimators", "agno", "--no-figures",
+                     "--out", str(tmp_path / "out")]) == 0
+    text = capsys.readouterr().out
+    assert f"{tmp_path / 'bag'}: {N - 1} samples" in text
+    assert "odometry: /uav1/mavros/local_position/odom nav_msgs/Odometry" in text
+    assert "odometry refused at conversion (dropped, as the estimator node refuses it): 1 odometry_non_finite" in text
+    np.testing.assert_allclose(np.load(tmp_path / "out" / "log.npz")["t"], np.delete(DT * np.arange(N) / NS, NAN_ROW),
+                               rtol=0, atol=1e-12)

@@ -188,6 +188,38 @@ def test_recorded_run_converts_like_the_node_and_counts_refused_odometry():
     np.testing.assert_array_equal(run.truth, np.tile([0.0, 1.0, 2.0, 5.0], (5, 1)))  # [f_x, f_y, f_z, m_z] world
 
 
+def test_odometry_rows_drop_what_the_node_refuses_and_keep_the_singular_band():
+    from agno_sim_node.conversions import ODOMETRY_DOUBLES, describe_refused, odometry_rows
+
+    def fields(position, q_xyzw, linear, angular):
+        row = np.zeros(ODOMETRY_DOUBLES)
+        row[0:7], row[43:46], row[46:49] = [*position, *q_xyzw], linear, angular
+        return row
+
+    h = math.sqrt(0.5)
+    roll = math.radians(88.0)  # |cos| = 0.035 < 0.1: the ZXY singular band
+    rows = np.array([
+        fields((1.0, 2.0, 3.0), (0.0, 0.0, h, h), (1.0, 0.0, 0.0), (0.0, 0.0, 0.5)),  # level, yawed +90 deg
+        fields((np.nan, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+        fields((1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 2.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),  # |q| = 2
+        fields((4.0, 5.0, 6.0), (math.sin(roll / 2), 0.0, 0.0, math.cos(roll / 2)), (0.0, 0.0, 0.0), (0.1, 0, 0)),
+    ])
+    kept, eta, eta_dot, refused = odometry_rows(rows)
+    assert kept.tolist() == [0, 3] and refused == {"odometry_non_finite": 1, "odometry_bad_quaternion": 1}
+    # body velocity +x at yaw 90 deg is world +y; body rate z at level attitude is psi_dot
+    np.testing.assert_allclose(eta[0], [1.0, 2.0, 3.0, 0.0, 0.0, math.pi / 2], atol=1e-12)
+    np.testing.assert_allclose(eta_dot[0], [0.0, 1.0, 0.0, 0.0, 0.0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(eta[1], [4.0, 5.0, 6.0, roll, 0.0, 0.0], atol=1e-12)  # its pose is kept
+    assert np.isnan(eta_dot[1]).all()  # no Euler rates: evaluate withholds it as the node does
+    # The same level row read as PX4 NED/FRD: NED (1, 2, 3) is ENU (2, 1, -3); the FRD body yawed +90 deg about
+    # down faces east, ENU psi 0; forward is then east (+x), FRD yaw rate +0.5 (down) is psi_dot -0.5.
+    _, ned_eta, ned_eta_dot, _ = odometry_rows(rows[:1], "ned_frd", "child")
+    np.testing.assert_allclose(ned_eta[0], [2.0, 1.0, -3.0, 0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(ned_eta_dot[0], [1.0, 0.0, 0.0, 0.0, 0.0, -0.5], atol=1e-12)
+    assert describe_refused(refused) == ("odometry refused at conversion (dropped, as the estimator node refuses "
+                                         "it): 1 odometry_non_finite, 1 odometry_bad_quaternion")
+
+
 def test_bag_qos_round_trip_and_message_classes():
     from agno_sim_node.conversions import message_class, qos_from_bag, qos_to_bag
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy

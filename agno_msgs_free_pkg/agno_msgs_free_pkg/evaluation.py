@@ -173,12 +173,13 @@ def default_timing(dt: float) -> SampleTiming:
 
 
 def nominal_period(t: np.ndarray) -> float:
-    """The median step (s) between consecutive increasing stamps: a log's sample period."""
+    """The median step (s) between consecutive increasing stamps, to whole ns: a log's sample period (a float's
+    0.019999999999999574 s would make a control exactly 5 periods old "older than 5 dt")."""
     steps = np.diff(np.asarray(t, dtype=float))
     steps = steps[steps > 0]
     if steps.size == 0:
         raise ValueError("no two increasing stamps: cannot tell the sample period")
-    return float(np.median(steps))
+    return round(float(np.median(steps)), 9)
 
 
 def screened_estimates(run: RecordedRun, estimator: WrenchEstimator, hover, timing: SampleTiming,

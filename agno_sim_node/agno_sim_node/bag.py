@@ -1,20 +1,29 @@
-"""``agno-bag``: record, replay, inspect, repair and evaluate rosbag2 bags (real rosbag2 v9 bags, written with
-``rosbags``: ``ros2 bag``, Foxglove and PlotJuggler open them).
+"""``agno-bag``: record, replay, inspect, repair, evaluate and convert rosbag2 bags (real rosbag2 v9 bags, written
+with ``rosbags``: ``ros2 bag``, Foxglove and PlotJuggler open them).
 
     agno-bag record [TOPIC[:TYPE] ...] [--all] -o DIR [--storage mcap|sqlite3] [--flush-interval 1.0]
     agno-bag play DIR [--rate R | --fast] [--loop] [--topics T ...] [--remap FROM:=TO ...] [--clock]
                       [--wait-for-subscribers N] [--delay S]
-    agno-bag eval SOURCE [--estimators agno,ekf,...] [--out DIR2] [--odom T] [--control T] [--truth T] [--vehicle V]
-                      [--columns eta=eta_meas,...] [--no-figures]
+    agno-bag eval SOURCE [--estimators agno,ekf,...] [--out DIR2] [--no-figures] [--vehicle V]
+                      [--source auto|agno|px4|mavros] [--input-source S] [--odom T] [--control T] [--truth T]
+                      [--columns eta=eta_meas,...] [--estimator-option NAME.KEY=VALUE ...] [--dt S]
+                      [--max-gap S] [--max-control-age S] [--input-shift N] [--score-ground]
+    agno-bag convert SOURCE -o DIR2 --vehicle V [--storage mcap|sqlite3] [--namespace /agno]
+                      [--source auto|px4|mavros] [--input-source S]
     agno-bag info DIR
     agno-bag reindex DIR
 
 record: :class:`agno_sim_node.recorder.BagRecorder` until SIGINT/SIGTERM, then the queued messages are
 written, the bag is closed and the counts are printed. play: :class:`agno_sim_node.player.BagPlayer`.
-eval (offline, no DDS): SOURCE is a bag (odometry nav_msgs/Odometry, control and truth geometry_msgs/WrenchStamped;
-by default the one Odometry topic, the WrenchStamped topic named .../control and the one named .../wrench/truth)
-or a .csv/.npz log (:mod:`agno_msgs_free_pkg.evaluation`); every estimator runs over the samples and
-``agno-sim``'s outputs (metrics.json, log.npz, log.csv, figures) go to --out. reindex: make a bag left by a
+eval (offline, no DDS): SOURCE is a bag of ours (odometry nav_msgs/Odometry, control and truth
+geometry_msgs/WrenchStamped; by default the one Odometry topic, the WrenchStamped topic named .../control and the one
+named .../wrench/truth), a PX4 .ulg flight log, a bag recorded beside PX4 or MAVROS (``--source auto`` tells them by
+their topics: :func:`source_kind`), or a .csv/.npz log (:mod:`agno_msgs_free_pkg.evaluation`); every
+estimator runs over the samples under the estimator node's rules (dt: the log's median step to the nanosecond
+unless --dt; max_gap, max_control_age: evaluation.default_timing(dt) unless given) and ``agno-sim``'s outputs
+(metrics.json, log.npz, log.csv, figures) go to --out. convert: a .ulg or a PX4 / MAVROS bag (read as eval reads
+it) -> a bag of ours that ``play`` replays into the live nodes and ``eval`` reads back
+(:func:`agno_sim_node.convert.write_flight_bag`; the topics and counts are printed). reindex: make a bag left by a
 killed recorder complete again (:func:`agno_sim_node.bagfile.reindex`). Arguments after ``--ros-args`` go to
 rclpy (record, play). DDS discovery stays on this machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
 """
@@ -33,6 +42,7 @@ import yaml
 from agno_msgs_free_pkg.cli import results, write_outputs
 from agno_msgs_free_pkg.estimators import available_estimators
 from agno_msgs_free_pkg.evaluation import (
+    FlightLog,
     RecordedRun,
     default_timing,
     evaluate,
@@ -50,7 +60,11 @@ from agno_msgs_free_pkg.vehicles import available_vehicles, load_vehicle
 from rosbags.rosbag2 import Reader
 
 from .bagfile import reindex
-from .conversions import recorded_run
+from .conversions import describe_refused, recorded_run
+from .convert import write_flight_bag
+from .foreign import SOURCES as FOREIGN_SOURCES
+from .foreign import bag_source, read_foreign_bag
+from .px4 import read_ulog
 
 # An input shift is suggested when it lowers the momentum-balance residual below this fraction of u[k]'s: with
 # motion-capture noise the true alignment wins by 5-10 %, a shifted log loses by as much (test_flight_logs).
@@ -122,54 +136,60 @@ def estimator_options(items: list[str], names: list[str]) -> dict[str, dict]:
     return options
 
 
-FOREIGN_SOURCES = ("px4", "mavros")
 SOURCES = ("auto", "agno", *FOREIGN_SOURCES)
+FLIGHT_LOGS = ("ulog", *FOREIGN_SOURCES)  # what read_flight_log reads
 
 
-def _bag_source(path: Path, wanted: str) -> str:
-    """Which stack recorded the bag: ``wanted``, or (auto) px4 for /fmu/out/vehicle_odometry, mavros for
-    .../mavros/local_position/odom, else ours."""
+def source_kind(path: Path, wanted: str) -> str:
+    """What SOURCE is: "ulog" (a .ulg file), the stack that recorded a bag directory (``wanted``, or with "auto"
+    what its topic names say, foreign.bag_source: PX4's bridges in any namespace, versioned or old-style names,
+    MAVROS; else "agno", ours), or "log" (a CSV/NPZ file)."""
+    if path.suffix.lower() == ".ulg":
+        return "ulog"
+    if not path.is_dir():
+        return "log"
     if wanted != "auto":
         return wanted
     with Reader(path) as reader:
-        topics = [c.topic for c in reader.connections]
-    if any(t.endswith("/fmu/out/vehicle_odometry") for t in topics):
-        return "px4"
-    if any(t.endswith("/mavros/local_position/odom") for t in topics):
-        return "mavros"
-    return "agno"
+        return bag_source([c.topic for c in reader.connections]) or "agno"
+
+
+def read_flight_log(path: Path, kind: str, vehicle: str | None, input_source: str | None) -> FlightLog:
+    """The FlightLog of a flight log of another stack, ``kind`` one of FLIGHT_LOGS (:func:`source_kind`): a ULog
+    file (px4.read_ulog) or a PX4 / MAVROS bag (foreign.read_foreign_bag), for the vehicle preset or file
+    ``vehicle`` (required: the estimators' model)."""
+    if vehicle is None:
+        raise ValueError(f"{path}: a flight log needs --vehicle NAME|FILE, the estimators' model (presets: "
+                         f"{', '.join(available_vehicles())})")
+    if kind == "ulog":
+        return read_ulog(path, load_vehicle(vehicle), input_source)
+    return read_foreign_bag(path, kind, load_vehicle(vehicle), input_source)
 
 
 def read_source(args: argparse.Namespace) -> tuple[RecordedRun, object, list[str]]:
     """(run, the estimators' vehicle, what was read) for eval's SOURCE: a ULog file, a bag (ours, px4 or mavros),
     or a CSV/NPZ log."""
-    path, kind = args.source, args.source_kind
-    foreign = path.suffix.lower() == ".ulg" or (path.is_dir() and _bag_source(path, kind) in FOREIGN_SOURCES)
-    if args.vehicle is None and foreign:
-        raise ValueError(f"{path}: a flight log needs --vehicle NAME|FILE, the estimators' model (presets: "
-                         f"{', '.join(available_vehicles())})")
+    path = args.source
+    kind = source_kind(path, args.source_kind)
+    if kind in FLIGHT_LOGS:
+        flight = read_flight_log(path, kind, args.vehicle, args.input_source)
+        return flight.run, flight.vehicle, _flight_notes(flight)
     vehicle = load_vehicle(args.vehicle or "paper_carrier")
-    if path.suffix.lower() == ".ulg":
-        from .px4 import read_ulog
-
-        flight = read_ulog(path, vehicle, args.input_source)
-    elif path.is_dir() and foreign:
-        from .foreign import read_foreign_bag
-
-        flight = read_foreign_bag(path, _bag_source(path, kind), vehicle, args.input_source)
-    elif path.is_dir():
+    if kind == "agno":
         run, topics, refused = read_bag_run(path, args.odom, args.control, args.truth, vehicle.to_params())
         notes = [", ".join(f"{role} {topic}" for role, topic in topics.items() if topic)]
         if refused:
-            notes.append("odometry refused at conversion (as the estimator node refuses it): "
-                         + ", ".join(f"{n} {kind}" for kind, n in refused.items()))
+            notes.append(describe_refused(refused))
         return run, vehicle, notes
-    else:
-        return read_log(path, _columns(args.columns)), vehicle, [f"columns {args.columns or 'default'}"]
+    return read_log(path, _columns(args.columns)), vehicle, [f"columns {args.columns or 'default'}"]
+
+
+def _flight_notes(flight: FlightLog) -> list[str]:
+    """What a flight log was read from (its run's sources) and its own flags' phases, one line each."""
     notes = [f"{role}: {text}" for role, text in flight.run.sources]
     if flight.flag_phases:
         notes.append("phases by the log's own flags: " + _phases_text(flight.flag_phases))
-    return flight.run, flight.vehicle, notes
+    return notes
 
 
 def _phases_text(phases) -> str:
@@ -186,6 +206,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     run, vehicle, notes = read_source(args)
     run = shifted_inputs(run, args.input_shift)
     read = time.perf_counter() - start
+    # the stamps are whole nanoseconds: a median step of 0.019999999999999574 s is 0.02 s (and 5 dt exactly 0.1 s)
     dt = nominal_period(run.t) if args.dt is None else args.dt
     timing = default_timing(dt)
     timing = SampleTiming(dt, max_gap=args.max_gap or timing.max_gap,
@@ -236,6 +257,25 @@ def _print_alignment(run: RecordedRun, vehicle, shift: int) -> None:
               f"shifted by {best:+d} sample(s): try --input-shift {shift + best}")
     else:
         print(f"  input alignment: residual relative to u[k]: {text} (u[k] fits)")
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    """SOURCE (a .ulg or a PX4 / MAVROS bag) -> a bag of ours at --output (convert.write_flight_bag)."""
+    if args.output.exists():
+        raise ValueError(f"--output {args.output} exists: a new bag needs a new directory")
+    kind = source_kind(args.source, args.source_kind)
+    if kind not in FLIGHT_LOGS:
+        raise ValueError(f"{args.source}: neither a .ulg file nor a bag recorded beside PX4 or MAVROS (no "
+                         f"fmu/out/<uORB topic> or mavros/... topic); --source px4|mavros says which a bag is")
+    flight = read_flight_log(args.source, kind, args.vehicle, args.input_source)
+    counts = write_flight_bag(flight, args.output, args.storage, namespace=args.namespace)
+    print(f"agno-bag convert: {args.source} -> {args.output} ({args.storage}): {sum(counts.values())} messages, "
+          f"{len(flight.run.t)} samples, {flight.run.duration:.2f} s, vehicle {flight.vehicle.name}")
+    for note in _flight_notes(flight):
+        print(f"  {note}")
+    for topic, n in counts.items():
+        print(f"  {topic}: {n}")
+    return 0
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -360,6 +400,17 @@ def parse(argv: list[str]) -> argparse.Namespace:
     ev.add_argument("--vehicle", default=None, help="the estimators' model: a vehicle preset or YAML file "
                     "(agno_msgs_free_pkg.vehicles; default the paper's carrier for our own logs; required for a "
                     "flight log)")
+    conv = sub.add_parser("convert", help="a PX4 ULog or a PX4 / MAVROS bag -> a bag of ours (play, eval)")
+    conv.add_argument("source", type=Path, help="PX4 .ulg file or bag directory recorded beside PX4 or MAVROS")
+    conv.add_argument("-o", "--output", type=Path, required=True, help="bag directory to create")
+    conv.add_argument("--vehicle", required=True, help="the vehicle preset or YAML file the log flew "
+                      "(agno_msgs_free_pkg.vehicles)")
+    conv.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    conv.add_argument("--namespace", default="/agno", help="of the written topics (agno-launch's: /agno)")
+    conv.add_argument("--source", dest="source_kind", choices=("auto", *FOREIGN_SOURCES), default="auto",
+                      help="who recorded the bag: px4 (/fmu/...), mavros (/mavros/...); auto tells them by their "
+                      "topics")
+    conv.add_argument("--input-source", default=None, help="as eval's --input-source")
     for name, text in (("info", "summarize a bag"), ("reindex", "repair a bag left by a killed recorder")):
         sub.add_parser(name, help=text).add_argument("bag", type=Path)
     return parser.parse_args(argv)
@@ -374,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_record(args, ros_args)
         if args.command == "play":
             return cmd_play(args, ros_args)
-        return {"eval": cmd_eval, "info": cmd_info, "reindex": cmd_reindex}[args.command](args)
+        return {"eval": cmd_eval, "convert": cmd_convert, "info": cmd_info, "reindex": cmd_reindex}[args.command](args)
     except (ValueError, FileNotFoundError) as err:
         print(f"agno-bag {args.command}: {err}", file=sys.stderr)
         return 2

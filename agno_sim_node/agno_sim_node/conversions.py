@@ -18,11 +18,13 @@ Conventions
 from __future__ import annotations
 
 import importlib
+import math
 import struct
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 from agno_estimator.conversions import odometry_from_state, stamp_from_ns, state_from_pose_twist
+from agno_msgs_free_pkg.conventions import to_rep105
 from agno_msgs_free_pkg.evaluation import RecordedRun, control_stamps_applied, inputs_applied
 from agno_msgs_free_pkg.model import SingularAttitudeError, euler_from_quaternion, euler_rate_matrix
 from agno_msgs_free_pkg.scenarios import MeasurementNoise
@@ -152,7 +154,9 @@ def qos_from_bag(offered: Sequence[Qos], depth: int) -> QoSProfile:
 
 
 _CDR_LE = b"\x00\x01\x00\x00"  # encapsulation header: plain CDR, little endian
-_ODOMETRY_DOUBLES = 85  # pose (7) + covariance (36) + twist (6) + covariance (36)
+ODOMETRY_DOUBLES = 85
+"""float64 fields of a serialized nav_msgs/Odometry after its strings: pose (7), covariance (36), twist (6),
+covariance (36)."""
 
 
 def _cdr_string(data: bytes, offset: int) -> tuple[str, int]:
@@ -204,33 +208,61 @@ def decode_stamped(raw: Sequence[bytes], doubles: int, strings: int) -> tuple[np
     return stamps, frames, values
 
 
-def recorded_run(odometry: Sequence[bytes], controls: Sequence[bytes], truth: Sequence[bytes] | None,
-                 hover: Sequence[float], name: str = "bag") -> tuple[RecordedRun, dict[str, int]]:
-    """A core RecordedRun from serialized (CDR) nav_msgs/Odometry, control and truth geometry_msgs/WrenchStamped
-    messages, and the odometry samples refused at conversion, per node counter (``odometry_<kind>``: the one
-    conversion, agno_estimator.conversions.state_from_pose_twist). The odometry rows stay in bag order, re-sends
-    and stamps going back included: evaluation.evaluate screens them as the node does. A sample in the ZXY singular
-    band is kept with its pose and a nan eta_dot, so it is withheld as the node withholds it. u[k] = the control in
-    force over (t_{k-1}, t_k] (evaluation.inputs_applied; u = [force.z, torque] as control_to_input), control_t its
-    stamp. Truth must be in frame world, one per odometry stamp."""
-    stamps, _, fields = decode_stamped(odometry, _ODOMETRY_DOUBLES, 2)
+def odometry_rows(fields: np.ndarray, convention: str = "enu_flu", twist_frame: str = "child") -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, dict[str, int]]:
+    """The odometry rows the estimator node would accept, converted as it converts them: (kept (M,) indices into
+    ``fields``, eta (M, 6), eta_dot (M, 6), {node counter ``odometry_<kind>``: rows refused}).
+
+    ``fields`` (N, ODOMETRY_DOUBLES): decoded nav_msgs/Odometry float64 blocks (:func:`decode_stamped`);
+    ``convention`` / ``twist_frame``: the source's frames (agno_estimator.conversions.state_from_pose_twist, the
+    one odometry conversion). A row it refuses (non-finite, not a unit quaternion) is dropped and counted, as the
+    node drops it; a row in the ZXY singular band is kept with its pose and a nan eta_dot, so evaluation.evaluate
+    withholds it as the node withholds it. eta: world ENU position (m), ZXY Euler angles (rad); eta_dot: world
+    velocity (m/s), Euler rates (rad/s)."""
     pose_twist = np.hstack([fields[:, 0:7], fields[:, 43:49]]).tolist()  # covariances are not used
-    rows: list[tuple[int, np.ndarray, np.ndarray]] = []
+    kept: list[int] = []
+    eta_rows: list[np.ndarray] = []
+    eta_dot_rows: list[np.ndarray] = []
     refused: dict[str, int] = {}
-    for stamp, values in zip(stamps.tolist(), pose_twist):
+    for k, values in enumerate(pose_twist):
         try:
-            _, eta, eta_dot = state_from_pose_twist(stamp / _NS, values)
+            _, eta, eta_dot = state_from_pose_twist(0.0, values, convention, twist_frame)
         except SingularAttitudeError:
             px, py, pz, ox, oy, oz, ow = values[:7]
-            eta, eta_dot = np.array([px, py, pz, *euler_from_quaternion((ow, ox, oy, oz)).tolist()]), np.full(6, np.nan)
+            norm = math.sqrt(ow * ow + ox * ox + oy * oy + oz * oz)  # within 1e-3 of 1: the conversion checked it
+            position, q, _, _ = to_rep105((px, py, pz), (ow / norm, ox / norm, oy / norm, oz / norm), values[7:10],
+                                          values[10:13], convention, twist_frame)
+            eta, eta_dot = np.concatenate([position, euler_from_quaternion(q)]), np.full(6, np.nan)
         except ValueError as err:
             kind = f"odometry_{getattr(err, 'kind', 'refused')}"
             refused[kind] = refused.get(kind, 0) + 1
             continue
-        rows.append((stamp, eta, eta_dot))
-    if len(rows) < 2:
+        kept.append(k)
+        eta_rows.append(eta)
+        eta_dot_rows.append(eta_dot)
+    return (np.array(kept, dtype=np.int64), np.array(eta_rows).reshape(-1, 6), np.array(eta_dot_rows).reshape(-1, 6),
+            refused)
+
+
+def describe_refused(refused: Mapping[str, int]) -> str:
+    """One line for eval's notes: the odometry rows :func:`odometry_rows` dropped, per node counter."""
+    return ("odometry refused at conversion (dropped, as the estimator node refuses it): "
+            + (", ".join(f"{n} {kind}" for kind, n in refused.items()) if refused else "none"))
+
+
+def recorded_run(odometry: Sequence[bytes], controls: Sequence[bytes], truth: Sequence[bytes] | None,
+                 hover: Sequence[float], name: str = "bag") -> tuple[RecordedRun, dict[str, int]]:
+    """A core RecordedRun from serialized (CDR) nav_msgs/Odometry, control and truth geometry_msgs/WrenchStamped
+    messages, and the odometry samples refused at conversion, per node counter (:func:`odometry_rows`: refused
+    rows dropped, singular ones kept with a nan eta_dot). The odometry rows stay in bag order, re-sends and stamps
+    going back included: evaluation.evaluate screens them as the node does. u[k] = the control in
+    force over (t_{k-1}, t_k] (evaluation.inputs_applied; u = [force.z, torque] as control_to_input), control_t its
+    stamp. Truth must be in frame world, one per odometry stamp."""
+    stamps, _, fields = decode_stamped(odometry, ODOMETRY_DOUBLES, 2)
+    kept, eta, eta_dot, refused = odometry_rows(fields)
+    if len(kept) < 2:
         raise ValueError(f"{name}: fewer than 2 usable odometry messages (refused: {refused or 'none'})")
-    keys = np.array([r[0] for r in rows], dtype=np.int64)
+    keys = stamps[kept]
     t = keys / _NS
     control_stamps, _, wrenches = decode_stamped(controls, 6, 1)
     order = np.argsort(control_stamps, kind="stable")
@@ -248,6 +280,5 @@ def recorded_run(odometry: Sequence[bytes], controls: Sequence[bytes], truth: Se
             raise ValueError(f"{name}: {len(missing)} odometry stamps have no truth sample (first at "
                              f"{missing[0] / _NS:.9f} s)")
         truth_world = np.array([channels[s] for s in keys.tolist()])
-    run = RecordedRun(t, np.array([r[1] for r in rows]), np.array([r[2] for r in rows]), u, truth_world, name,
-                      control_t=control_stamps_applied(t, control_t))
+    run = RecordedRun(t, eta, eta_dot, u, truth_world, name, control_t=control_stamps_applied(t, control_t))
     return run, refused

@@ -8,9 +8,15 @@ Topics (``namespace`` default /agno, agno-launch's; the estimator's relative nam
   ``world``, child ``base_link``, twist in base_link; the estimator's default odom_frame_id / odom_child_frame_id),
   covariances zero (a log has none), stamped t_k.
 * ``<ns>/control`` geometry_msgs/WrenchStamped in ``base_link`` (force.z = T, torque; agno_estimator.conversions.
-  input_to_control), stamped when it started to apply: run.control_t[k] for u[k] (one message per distinct stamp,
-  none before the first control), or without control_t the closed loop's convention, u[k] (applied over
-  (t_{k-1}, t_k]) stamped t_{k-1}, so the node (and evaluation.inputs_applied) pairs sample k with it.
+  input_to_control): for sample k, u[k] (the input applied over (t_{k-1}, t_k]) stamped t_{k-1} and written after
+  odometry k-1, before odometry k. That is the estimator node's pairing (StampPairing "previous": odometry t_k takes
+  the control stamped t_{k-1}, agno_estimator.estimator_node), so a live node pairs every sample as it arrives, with
+  no control_timeout wait, and read_bag_run (evaluation.inputs_applied) gives row k its u[k] back. None is written
+  for row 0 (no previous stamp), for a row whose stamp does not step forward (a re-send, which the node ignores, or
+  a restart, whose first update takes the hover input), nor for the rows before the log's first input
+  (run.control_t[k] NaN: the node withholds them after control_timeout, as evaluate does). The log's own control
+  stamps (run.control_t) are not kept: replayed, every control is one sample step old, so a row whose logged control
+  was older than max_control_age (withheld offline from the log: withheld_stale_control) is estimated from the bag.
 * ``<ns>/rotor_input`` sensor_msgs/JointState (``rotor_speeds`` given): the vehicle's rotor names, ``velocity`` in
   rad/s, as the estimator's control_source rotor_speeds reads it.
 * ``/clock`` rosgraph_msgs/Clock at each odometry stamp (nodes with use_sim_time follow the log's time).
@@ -55,18 +61,11 @@ def stamps_ns(t: np.ndarray, what: str) -> list[int]:
     return [round(x * _NS) for x in t.tolist()]
 
 
-def control_stamps(t_ns: Sequence[int], control_t: np.ndarray | None, what: str) -> list[tuple[int, int]]:
-    """(row k, stamp ns) of each control message: u[k] stamped control_t[k], once per distinct stamp (a control held
-    over several rows is one message), none where control_t is NaN (no control yet); without control_t, the
-    closed loop's convention (evaluation.RecordedRun): u[k] stamped t_{k-1} for k >= 1."""
-    if control_t is None:
-        return [(k, t_ns[k - 1]) for k in range(1, len(t_ns))]
-    rows = np.flatnonzero(np.isfinite(control_t))
-    out: list[tuple[int, int]] = []
-    for k, stamp in zip(rows.tolist(), stamps_ns(np.asarray(control_t)[rows], what)):
-        if not out or stamp != out[-1][1]:
-            out.append((k, stamp))
-    return out
+def control_rows(t_ns: Sequence[int], control_t: np.ndarray | None) -> list[int]:
+    """The rows k whose u[k] is written as a control stamped t_ns[k-1] (module docstring): k >= 1, stamp stepping
+    forward (t_ns[k] > t_ns[k-1]), a control in force (control_t[k] finite; every row without control_t)."""
+    in_force = np.ones(len(t_ns), dtype=bool) if control_t is None else np.isfinite(control_t)
+    return [k for k in range(1, len(t_ns)) if t_ns[k] > t_ns[k - 1] and in_force[k]]
 
 
 def rotor_speed_msg(stamp_ns: int, names: Sequence[str], speeds) -> JointState:
@@ -92,10 +91,10 @@ def write_flight_bag(log: FlightLog, out_dir: Path | str, storage: str = "mcap",
     for k, (stamp, eta, eta_dot) in enumerate(zip(t_ns, run.eta, run.eta_dot)):
         queue.append((bag_ns[k], 0, k, 0, f"{ns}/odom", odometry_msg(stamp, eta, eta_dot)))
         queue.append((bag_ns[k], 0, k, 1, CLOCK_TOPIC, clock_msg(stamp)))
-    for k, stamp in control_stamps(t_ns, run.control_t, f"{run.name}: control_t"):
-        # In row order: after odometry k-1 (a controller answers an odometry once it has it), or before odometry 0.
-        slot = (bag_ns[k - 1], 0, k - 1, 2) if k else (min(stamp, bag_ns[0]), 0, -1, 0)
-        queue.append((*slot, f"{ns}/control", input_to_control(stamp_from_ns(stamp), run.u[k])))
+    for k in control_rows(t_ns, run.control_t):
+        # after odometry k-1 (a controller answers an odometry once it has it), so before odometry k
+        queue.append((bag_ns[k - 1], 0, k - 1, 2, f"{ns}/control", input_to_control(stamp_from_ns(t_ns[k - 1]),
+                                                                                     run.u[k])))
     if rotor_speeds is not None:
         rotor_t, speeds = np.asarray(rotor_speeds[0], dtype=float), np.asarray(rotor_speeds[1], dtype=float)
         names = [r.name for r in log.vehicle.rotors]

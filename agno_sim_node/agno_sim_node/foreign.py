@@ -20,15 +20,20 @@ topic whose message has MESSAGE_VERSION N > 0 ``<topic>_vN`` (``/fmu/out/vehicle
   frame ``base_link`` FLU, i.e. REP-105: mavros/src/plugins/local_position.cpp rotates the ENU velocity into
   base_link with the attitude, ``transform_frame_enu_baselink``, and the maintainers confirm the twist is in the
   child frame in github.com/mavlink/mavros/issues/541), converted by the one odometry conversion
-  (agno_estimator.conversions.state_from_pose_twist, enu_flu / child); input from ESC telemetry or PX4's actuator
-  controls (:data:`MAVROS_INPUTS`); phases by the core rule (phases.flight_phases: armed from ``mavros/state``,
-  ground evidence from ``mavros/extended_state`` landed_state, height, thrust), flag phases by the flags alone.
+  (conversions.odometry_rows: agno_estimator.conversions.state_from_pose_twist, enu_flu / child); input from ESC
+  telemetry or PX4's actuator controls (:data:`MAVROS_INPUTS`); phases by the core rule (phases.flight_phases: armed
+  from ``mavros/state``, ground evidence from ``mavros/extended_state`` landed_state, height, thrust), flag phases
+  by the flags alone.
 
 Stamps are the messages' own (PX4: timestamp_sample / timestamp, PX4 boot time or, with UXRCE_DDS_SYNCT, the
-agent's; MAVROS: header.stamp, ROS time). The bag's receive time replaces them only where they are missing, and
-the sources say so: PX4, on every topic when one topic's timestamps are all zero (one clock for all); MAVROS, on
-a topic with a zero header stamp. Rows are kept in bag order; odometry that cannot be converted stays as a NaN row
-and an unusable input message as a NaN input (the evaluator screens both as the estimator node would).
+agent's; MAVROS: header.stamp, ROS time). The bag's receive time replaces them only where they are missing, and the
+sources say so: PX4, on every topic when one topic's timestamps are all zero (one clock for all); MAVROS, on a topic
+with a zero header stamp. Rows are kept in bag order. MAVROS odometry goes through conversions.odometry_rows, the
+rule of our own bags (conversions.recorded_run): a message the estimator node would refuse (non-finite, not a unit
+quaternion) is dropped and counted in the odometry source (``odometry_non_finite`` ...), one in the ZXY singular
+band is kept with a NaN eta_dot (withheld as the node withholds it). PX4 rows follow px4.px4_flight_log's rule (NaN
+rows kept: the evaluator screens them). An unusable input message stays as a NaN input (the evaluator withholds the
+estimate that needs it, as the node would).
 """
 
 from __future__ import annotations
@@ -40,9 +45,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
-from agno_estimator.conversions import state_from_pose_twist
 from agno_msgs_free_pkg.evaluation import FlightLog, RecordedRun, control_stamps_applied, inputs_applied
-from agno_msgs_free_pkg.model import SingularAttitudeError, euler_from_quaternion, hover_input
+from agno_msgs_free_pkg.model import hover_input
 from agno_msgs_free_pkg.phases import Phases, flag_phases, flight_phases
 from agno_msgs_free_pkg.vehicles import Vehicle, load_vehicle
 from rosbags.interfaces import Connection, MessageDefinitionFormat
@@ -51,8 +55,8 @@ from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_
 from rosbags.typesys.base import Nodetype
 from rosbags.typesys.store import Typestore
 
-from .conversions import decode_stamped
-from .px4 import ULOG_TOPICS, px4_flight_log, px4_mixer, px4_motor_thrusts
+from .conversions import ODOMETRY_DOUBLES, decode_stamped, describe_refused, odometry_rows
+from .px4 import ULOG_TOPICS, held, px4_flight_log, px4_motor_thrusts, vehicle_mixer
 
 SOURCES = ("px4", "mavros")
 PX4_BRIDGES = ("fmu/out/{}", "fmu/{}/out")
@@ -80,7 +84,6 @@ LANDED_STATE_ON_GROUND = 1
 LANDED_STATE_AIRBORNE = (2, 3, 4)  # IN_AIR, TAKEOFF, LANDING
 RPM_TO_RAD_S = 2.0 * math.pi / 60.0
 _NS = 1_000_000_000
-_ODOMETRY_DOUBLES = 85  # pose (7) + covariance (36) + twist (6) + covariance (36), as conversions.recorded_run
 # ROS base type -> numpy dtype of the pyulog column (pyulog reads a ULog bool as int8).
 _ULOG_DTYPES = {"bool": np.int8, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
                 "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32, "int64": np.int64,
@@ -304,31 +307,6 @@ def _header_stamps(topic: str, stamps_ns: np.ndarray, receive_ns: np.ndarray) ->
     return stamps_ns, f"{topic}: header stamps"
 
 
-def _odometry_rows(stamps_ns: np.ndarray, fields: np.ndarray, origin_ns: int) -> tuple[np.ndarray, np.ndarray,
-                                                                                       np.ndarray, dict[str, int]]:
-    """(t = (stamp - origin) s (N,), eta (N, 6), eta_dot (N, 6), {node counter: rows}) of decoded REP-105 odometry
-    (stamps ns: integers, so the origin is subtracted exactly), every row kept in
-    bag order, as conversions.recorded_run converts ours except that a refused row (non-finite, not a unit
-    quaternion) stays, as NaN: the evaluator screens it. A row in the ZXY singular band keeps its pose with a NaN
-    eta_dot (withheld as the node withholds it)."""
-    pose_twist = np.hstack([fields[:, 0:7], fields[:, 43:49]]).tolist()  # covariances are not used
-    eta = np.full((len(pose_twist), 6), np.nan)
-    eta_dot = np.full((len(pose_twist), 6), np.nan)
-    refused: dict[str, int] = {}
-    t = (stamps_ns - origin_ns) / _NS
-    for k, (t_k, values) in enumerate(zip(t.tolist(), pose_twist)):
-        try:
-            _, eta[k], eta_dot[k] = state_from_pose_twist(t_k, values)
-        except SingularAttitudeError:
-            px, py, pz, ox, oy, oz, ow = values[:7]
-            eta[k] = [px, py, pz, *euler_from_quaternion((ow, ox, oy, oz)).tolist()]
-            refused["odometry_singular"] = refused.get("odometry_singular", 0) + 1
-        except ValueError as err:
-            kind = f"odometry_{getattr(err, 'kind', 'refused')}"
-            refused[kind] = refused.get(kind, 0) + 1
-    return t, eta, eta_dot, refused
-
-
 def esc_input(vehicle: Vehicle, rpm: Sequence[float]) -> np.ndarray:
     """u = [T (N), tau (N m, body FLU)] of one ESC telemetry sample (mavros_msgs/ESCStatus): ESC i is rotor i of the
     vehicle (PX4 motor order), w = |rpm| 2 pi / 60 rad/s (as agno_sim_node.px4 reads PX4's esc_rpm: a sign is the
@@ -341,17 +319,10 @@ def esc_input(vehicle: Vehicle, rpm: Sequence[float]) -> np.ndarray:
     return vehicle.wrench_from_speeds(np.abs(rpm[:n]) * RPM_TO_RAD_S)
 
 
-def vehicle_mixer(vehicle: Vehicle) -> np.ndarray:
-    """PX4's normalized mixer (px4.px4_mixer) of the vehicle's rotors, positions FLU -> FRD, KM = spin moment_ratio
-    (PX4: positive for CCW), CT = max_thrust: what px4_flight_log uses for a log without CA_ROTOR* parameters."""
-    return px4_mixer([(r.position[0], -r.position[1], -r.position[2]) for r in vehicle.rotors],
-                     [r.spin * r.moment_ratio for r in vehicle.rotors], [r.max_thrust for r in vehicle.rotors])
-
-
 def actuator_control_input(vehicle: Vehicle, mixer: np.ndarray, controls: Sequence[float]) -> np.ndarray:
     """u = [T (N), tau (N m, body FLU)] of one PX4 flight-control group sample (mavros_msgs/ActuatorControl group 0
     = MAVLink ACTUATOR_CONTROL_TARGET = PX4 <= 1.13's actuator_controls_0: controls[0:3] roll, pitch, yaw about
-    body FRD in [-1, 1], controls[3] collective thrust in [0, 1]). PX4's mixer (``mixer``: :func:`vehicle_mixer`)
+    body FRD in [-1, 1], controls[3] collective thrust in [0, 1]). PX4's mixer (``mixer``: px4.vehicle_mixer)
     and desaturation (px4.px4_motor_thrusts) give each motor's relative thrust, thrust_i = c_i max_thrust_i
     (Vehicle.wrench_from_normalized, factor 0: the thrust curve THR_MDL_FAC comes after the mixer). Unlike
     px4_flight_log, no hover scaling: a MAVROS bag has no hover thrust estimate, so T is as right as the preset's
@@ -362,14 +333,6 @@ def actuator_control_input(vehicle: Vehicle, mixer: np.ndarray, controls: Sequen
     if not np.isfinite(c[:4]).all():
         return np.full(4, np.nan)
     return vehicle.wrench_from_normalized(px4_motor_thrusts(mixer, c[:4]), 0.0)
-
-
-def held(stamps: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Per time in t (s): the value of the latest flag stamped at or before it (stamps s, any order; a flag holds
-    until the next), NaN before the first. Floats (flags as 1/0)."""
-    order = np.argsort(stamps, kind="stable")
-    table = np.r_[np.nan, np.asarray(values, dtype=float)[order]]
-    return table[np.searchsorted(np.asarray(stamps, dtype=float)[order], t, side="right")]
 
 
 def landed_flag(landed_state: np.ndarray) -> np.ndarray:
@@ -445,7 +408,7 @@ def _mavros_flight_log(reader: Reader, path: Path, vehicle: Vehicle, input_sourc
     if len(raws) < 2:
         raise ValueError(f"{path}: topic {odom} has {len(raws)} message(s); at least 2 are needed")
     try:
-        header_ns, frames, fields = decode_stamped(raws, _ODOMETRY_DOUBLES, 2)
+        header_ns, frames, fields = decode_stamped(raws, ODOMETRY_DOUBLES, 2)
     except ValueError as err:
         raise ValueError(f"{path}: topic {odom}: not the Jazzy nav_msgs/Odometry layout: {err}") from None
     odom_ns, odom_how = _header_stamps(odom, header_ns, receive_ns)
@@ -454,7 +417,13 @@ def _mavros_flight_log(reader: Reader, path: Path, vehicle: Vehicle, input_sourc
     # Seconds from a whole second before the first sample or input: exact, and short (ROS time is ~1.7e9 s, where
     # a float64 resolves only 0.24 us).
     origin_ns = int(min(odom_ns.min(), control_ns.min())) // _NS * _NS
-    t, eta, eta_dot, refused = _odometry_rows(odom_ns, fields, origin_ns)
+    # MAVROS odometry is REP-105 (module docstring): pose ENU, twist in the child frame FLU
+    kept, eta, eta_dot, refused = odometry_rows(fields, "enu_flu", "child")
+    if len(kept) < 2:
+        raise ValueError(f"{path}: topic {odom} has {len(kept)} convertible message(s); at least 2 are needed "
+                         f"({describe_refused(refused)})")
+    odom_ns = odom_ns[kept]
+    t = (odom_ns - origin_ns) / _NS  # integers first: the origin is subtracted exactly
     u = inputs_applied(odom_ns, control_ns, control_u, hover_input(vehicle.to_params()))
 
     run_phases: Phases = ()
@@ -473,8 +442,7 @@ def _mavros_flight_log(reader: Reader, path: Path, vehicle: Vehicle, input_sourc
         run_phases = flight_phases(t[order], armed, landed, eta[order, 2], u[order, 0], vehicle.mass * vehicle.g)
         phase_text = (f"phases.flight_phases (armed, landed_state, height, thrust): {armed_how}; {landed_how}")
     frame_ids = [", ".join(sorted(set(ids))) for ids in zip(*frames)]
-    refused_text = ("; kept (NaN where not convertible): " + ", ".join(f"{n} {kind}" for kind, n in refused.items())
-                    if refused else "")
+    refused_text = f"; {describe_refused(refused)}" if refused else ""
     sources = (("bag", str(path)),
                ("odometry", f"{odom} nav_msgs/Odometry, frame {frame_ids[0]} / child {frame_ids[1]} (MAVROS: pose "
                             f"ENU, twist in the child frame FLU); {odom_how}{refused_text}"),
@@ -484,6 +452,21 @@ def _mavros_flight_log(reader: Reader, path: Path, vehicle: Vehicle, input_sourc
     run = RecordedRun(t, eta, eta_dot, u, name=path.name, phases=run_phases, sources=sources,
                       control_t=control_stamps_applied(t, (control_ns - origin_ns) / _NS))
     return FlightLog(run, vehicle, flags_only)
+
+
+def bag_source(topics: Iterable[str]) -> str | None:
+    """Which stack recorded a bag, by its topic names: "px4" when a topic bridges a uORB topic the PX4 reader reads
+    (:func:`px4_bag_topics`: either bridge, versioned, in any namespace), else "mavros" when one is a topic the
+    MAVROS reader reads, else None (not a foreign bag). Several vehicles' namespaces are no reason to say None:
+    the reader then asks for the namespace."""
+    topics = list(topics)
+    mavros = [*MAVROS_ODOMETRY, *MAVROS_STATE, *MAVROS_EXTENDED_STATE, *(e for v in MAVROS_INPUTS.values() for e in v)]
+    # one topic at a time: find_topic refuses a match in several namespaces, which is a question for the reader
+    if any(px4_bag_topics([topic]) for topic in topics):
+        return "px4"
+    if any(find_topic([topic], mavros) for topic in topics):
+        return "mavros"
+    return None
 
 
 def read_foreign_bag(path: Path | str, source: str, vehicle: Vehicle | str, input_source: str | None = None, *,
