@@ -57,7 +57,7 @@ def test_on_the_ground_the_support_force_is_reported_per_phase_and_not_scored():
         assert ground["fz"]["p99_abs"] == pytest.approx(params.mass * params.g, rel=0.05), name
         assert 0.5 * params.mass * params.g < ground["fz"]["mean"] < params.mass * params.g, name
         assert ground["samples"] == 1000 and report[name]["phases"]["airborne"]["samples"] == 1000
-        late = log.estimates_world[name][run.t > 15.0]  # hovering: the support is gone
+        late = log.estimates_world[name][run.t > 19.0]  # hovering: the support is gone (agno: slowly, ~5 s)
         assert np.abs(late[:, 2]).max() < 0.05 * params.mass * params.g, name
         assert 10.0 <= report[name]["largest_event"]["t"]  # only airborne rows can be the largest event
     # the score compares only airborne rows: with truth 0 there, the ground's 38 N does not enter the RMSE

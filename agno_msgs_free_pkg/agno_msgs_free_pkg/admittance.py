@@ -147,9 +147,11 @@ class AdmittanceFilter:
 
     def usable(self, wrench) -> bool:
         """True if ``wrench`` is an estimate the reference may follow: 4 finite values, each within wrench_bound."""
-        w = np.asarray(wrench, dtype=float).reshape(-1)
-        # Scalar, not numpy reductions: this runs every control step.
-        return w.shape == (4,) and all(math.isfinite(v) and abs(v) <= b for v, b in zip(w.tolist(), self._bound))
+        return self._usable(np.asarray(wrench, dtype=float).reshape(-1).tolist())
+
+    def _usable(self, values: list) -> bool:
+        """usable() on the estimate as a list of Python floats (not numpy reductions: this runs every step)."""
+        return len(values) == 4 and all(math.isfinite(v) and abs(v) <= b for v, b in zip(values, self._bound))
 
     def update(self, t: float, wrench, desired: Reference | None = None, hold: bool = False) -> Reference:
         """Advance to time t (s) with the estimate wrench = [f_x, f_y, f_z, m_z] (world, N, N m).
@@ -161,52 +163,50 @@ class AdmittanceFilter:
         t = float(t)
         if not math.isfinite(t) or (self._t is not None and not t > self._t):
             raise ValueError(f"AdmittanceFilter: time must be finite and increase, got t={t} after {self._t}")
-        hold = hold or not self.usable(wrench)
-        wrench = np.asarray(wrench, dtype=float).reshape(-1)
+        wrench = np.asarray(wrench, dtype=float).reshape(-1).tolist()
+        hold = hold or not self._usable(wrench)
         if self._dead_band and not hold:
-            wrench = dead_band(wrench, self.config.dead_band, self.config.dead_band_softness)
-        wrench = wrench.tolist()
+            wrench = dead_band(wrench, self.config.dead_band, self.config.dead_band_softness).tolist()
         d_pos, d_vel, d_acc = self._desired(desired)
         dt = 0.0 if self._t is None else t - self._t
         self._t = t
-        for i in range(4):
-            a_max = self._a_max[i]
-            err_v = self._vel[i] - d_vel[i]
+        pos, vel, accs, start, box = self._pos, self._vel, self._acc, self._start, self._box
+        for i, (m, b, k, v_max, a_max) in enumerate(zip(self._m, self._b, self._k, self._v_max, self._a_max)):
+            err_v = vel[i] - d_vel[i]
             if hold:
                 acc = 0.0
                 # Brake at the acceleration limit, landing exactly on rest.
                 target = err_v - math.copysign(min(a_max * dt, abs(err_v)), err_v)
             else:
-                acc = (wrench[i] - self._b[i] * err_v - self._k[i] * (self._pos[i] - d_pos[i])) / self._m[i]
+                acc = (wrench[i] - b * err_v - k * (pos[i] - d_pos[i])) / m
                 acc = min(max(acc, -a_max), a_max)
                 target = err_v + dt * acc
             if dt > 0:
-                lo, hi = -self._v_max[i], self._v_max[i]
+                lo, hi = -v_max, v_max
                 if i < 3:  # towards each wall no faster than the speed that still stops before it
-                    to_wall = self._start[i] + self._box[i] - self._pos[i], self._pos[i] - self._start[i] + self._box[i]
-                    hi = min(hi, stopping_speed(to_wall[0], a_max, dt) - d_vel[i])
-                    lo = max(lo, -stopping_speed(to_wall[1], a_max, dt) - d_vel[i])
+                    hi = min(hi, stopping_speed(start[i] + box[i] - pos[i], a_max, dt) - d_vel[i])
+                    lo = max(lo, -stopping_speed(pos[i] - start[i] + box[i], a_max, dt) - d_vel[i])
                 # Semi-implicit Euler: velocity first (the acceleration limit has the last word), then position.
                 new_err_v = min(max(min(max(target, lo), hi), err_v - a_max * dt), err_v + a_max * dt)
                 acc = (new_err_v - err_v) / dt
-                self._vel[i] = d_vel[i] + new_err_v
-                self._pos[i] += dt * self._vel[i]
-                if i < 3 and abs(self._pos[i] - self._start[i]) > self._box[i]:
-                    self._pos[i] = self._start[i] + math.copysign(self._box[i], self._pos[i] - self._start[i])
-            self._acc[i] = d_acc[i] + acc
+                vel[i] = d_vel[i] + new_err_v
+                pos[i] += dt * vel[i]
+                if i < 3 and abs(pos[i] - start[i]) > box[i]:
+                    pos[i] = start[i] + math.copysign(box[i], pos[i] - start[i])
+            accs[i] = d_acc[i] + acc
         return self.reference()
 
     def _desired(self, desired: Reference | None):
         if desired is None:
             return self._start, (0.0,) * 4, (0.0,) * 4
-        idx = list(CHANNELS)
-        values = desired.eta[idx].tolist(), desired.eta_dot[idx].tolist(), desired.eta_ddot[idx].tolist()
+        values = tuple([part[i] for i in CHANNELS] for part in
+                       (desired.eta.tolist(), desired.eta_dot.tolist(), desired.eta_ddot.tolist()))
         if not all(math.isfinite(v) for part in values for v in part):
             raise ValueError("AdmittanceFilter: desired trajectory must be finite")
         return values
 
     def reference(self) -> Reference:
-        eta, eta_dot, eta_ddot = np.zeros(6), np.zeros(6), np.zeros(6)
-        idx = list(CHANNELS)
-        eta[idx], eta_dot[idx], eta_ddot[idx] = self._pos, self._vel, self._acc
-        return Reference(eta, eta_dot, eta_ddot)
+        """The reference now: eta_r and its two derivatives, zero in phi and theta (world ENU m, rad)."""
+        (x, y, z, psi), (vx, vy, vz, r), (ax, ay, az, dr) = self._pos, self._vel, self._acc
+        return Reference(np.array([x, y, z, 0.0, 0.0, psi]), np.array([vx, vy, vz, 0.0, 0.0, r]),
+                         np.array([ax, ay, az, 0.0, 0.0, dr]))

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import repeat
 
 import numpy as np
 
@@ -39,30 +40,42 @@ class RotorLimits:
     params: VehicleParams
     mixer: np.ndarray = field(init=False, repr=False)
     mixer_inverse: np.ndarray = field(init=False, repr=False)
+    # The mixer and its inverse for both UAVs at once (block diagonal, 8x8): one product per call instead of a
+    # reshape, two products and transposes; the plant calls it at every step.
+    _to_rotors: np.ndarray = field(init=False, repr=False)
+    _from_rotors: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         mixer = rotor_mixer(self.params.arm_length, self.params.drag_ratio)
-        object.__setattr__(self, "mixer", mixer)
-        object.__setattr__(self, "mixer_inverse", np.linalg.inv(mixer))
+        inverse = np.linalg.inv(mixer)
+        for name, value in (("mixer", mixer), ("mixer_inverse", inverse), ("_to_rotors", np.kron(np.eye(2), inverse)),
+                            ("_from_rotors", np.kron(np.eye(2), mixer))):
+            object.__setattr__(self, name, value)
 
     @property
     def max_rotor_thrust(self) -> float:
         return self.params.max_thrust_per_uav / 4
 
+    def _demanded(self, u_q) -> np.ndarray:
+        """Unclipped rotor forces (8,: UAV 1's F_11..F_14, then UAV 2's) for the per-UAV commands u_q (N)."""
+        return self._to_rotors @ np.reshape(np.asarray(u_q, dtype=float), 8)
+
     def rotor_forces(self, u_q: np.ndarray) -> np.ndarray:
         """Rotor forces F (2x4, N) for the per-UAV commands, each clipped to its range (per-rotor clipping, as
         real ESCs do: a saturated command changes the other axes too; see ControlAllocator.allocate_within)."""
-        forces = (self.mixer_inverse @ np.reshape(u_q, (2, 4)).T).T
-        return np.clip(forces, 0.0, self.max_rotor_thrust)
+        forces = self._demanded(u_q)
+        np.maximum(forces, 0.0, out=forces)  # in place: np.clip costs several times more on 8 values
+        np.minimum(forces, self.max_rotor_thrust, out=forces)
+        return forces.reshape(2, 4)
 
     def saturates(self, u_q: np.ndarray, tolerance: float = 1e-9) -> bool:
         """Whether clipping changes u_q: some rotor force outside [0, max] by more than tolerance (N)."""
-        forces = self.mixer_inverse @ np.reshape(u_q, (2, 4)).T
-        return bool(np.any(forces < -tolerance) or np.any(forces > self.max_rotor_thrust + tolerance))
+        forces = self._demanded(u_q)
+        return bool(forces.min() < -tolerance or forces.max() > self.max_rotor_thrust + tolerance)
 
     def produced(self, u_q: np.ndarray) -> np.ndarray:
         """Per-UAV [T_qj, tau_j] actually produced after rotor saturation (8,)."""
-        return (self.mixer @ self.rotor_forces(u_q).T).T.reshape(8)
+        return self._from_rotors @ self.rotor_forces(u_q).reshape(8)
 
     def rotor_speeds(self, u_q: np.ndarray) -> np.ndarray:
         """Rotor angular speeds S_ji = sqrt(F_ji / k_t) (rad/s), 2x4."""
@@ -87,7 +100,8 @@ class ControlAllocator:
     weights: tuple[float, ...] = (1.0,) * 8
     gamma: np.ndarray = field(init=False, repr=False)
     matrix: np.ndarray = field(init=False, repr=False)
-    _per_rotor: np.ndarray = field(init=False, repr=False)
+    _per_rotor: tuple[tuple[float, ...], ...] = field(init=False, repr=False)  # columns of the 8x4 rotor forces
+    _rows: tuple[tuple[float, ...], ...] = field(init=False, repr=False)  # rows of matrix
 
     def __post_init__(self) -> None:
         d = np.asarray(WEIGHT_BOUND.check_all("ControlAllocator.weights", self.weights, 8))
@@ -97,7 +111,10 @@ class ControlAllocator:
         matrix = o_inv2 @ gamma.T @ np.linalg.inv(gamma @ o_inv2 @ gamma.T)
         object.__setattr__(self, "matrix", matrix)
         mixer_inverse = np.linalg.inv(rotor_mixer(self.params.arm_length, self.params.drag_ratio))
-        object.__setattr__(self, "_per_rotor", np.kron(np.eye(2), mixer_inverse) @ matrix)
+        per_rotor = np.kron(np.eye(2), mixer_inverse) @ matrix
+        # allocate_within runs at every control step on 4 numbers: Python floats beat numpy calls on them.
+        object.__setattr__(self, "_per_rotor", tuple(map(tuple, per_rotor.T.tolist())))
+        object.__setattr__(self, "_rows", tuple(map(tuple, matrix.tolist())))
 
     def allocate(self, wrench_des: np.ndarray) -> np.ndarray:
         """u_q (8,) for the desired total [T, tau_x, tau_y, tau_z] (N, N m, body frame)."""
@@ -107,18 +124,19 @@ class ControlAllocator:
         """Like :meth:`allocate`, but shrinks the demand so that no rotor leaves [0, max_thrust_per_uav / 4]:
         yaw torque gives way first, then roll/pitch torque, thrust last (yaw authority from rotor drag is
         the weakest). Returns u_q (8,)."""
-        w = np.asarray(wrench_des, dtype=float)
-        per_rotor = self._per_rotor  # rotor forces per unit of each demand channel, 8x4
+        w0, w1, w2, w3 = np.asarray(wrench_des, dtype=float).tolist()
+        c0, c1, c2, c3 = self._per_rotor  # rotor forces per unit of each demand channel, 8 each
         hi = self.params.max_thrust_per_uav / 4
-        thrust = (per_rotor[:, 0] * w[0]).tolist()
-        tilt = (per_rotor[:, 1:3] @ w[1:3]).tolist()
-        yaw = (per_rotor[:, 3] * w[3]).tolist()
+        thrust = [a * w0 for a in c0]
+        tilt = [a * w1 + b * w2 for a, b in zip(c1, c2)]
+        yaw = [a * w3 for a in c3]
         s_thrust = _feasible_scale([0.0] * 8, thrust, hi)
         base = [s_thrust * x for x in thrust]
         s_tilt = _feasible_scale(base, tilt, hi)
         base = [x + s_tilt * y for x, y in zip(base, tilt)]
         s_yaw = _feasible_scale(base, yaw, hi)
-        return self.matrix @ (w * np.array([s_thrust, s_tilt, s_tilt, s_yaw]))
+        v0, v1, v2, v3 = w0 * s_thrust, w1 * s_tilt, w2 * s_tilt, w3 * s_yaw
+        return np.array([a * v0 + b * v1 + c * v2 + d * v3 for a, b, c, d in self._rows])
 
     def total(self, u_q: np.ndarray) -> np.ndarray:
         """[T, tau] = Gamma u_q (eq. 6)."""
@@ -128,9 +146,8 @@ class ControlAllocator:
 def _feasible_scale(base: list, direction: list, upper, lower=0.0) -> float:
     """Largest s in [0, 1] with lower <= base + s direction <= upper elementwise (base assumed feasible); upper
     and lower: one bound for all, or one per element."""
-    n = len(base)
-    uppers = upper if isinstance(upper, list | tuple) else [upper] * n
-    lowers = lower if isinstance(lower, list | tuple) else [lower] * n
+    uppers = upper if isinstance(upper, list | tuple) else repeat(upper)
+    lowers = lower if isinstance(lower, list | tuple) else repeat(lower)
     scale = 1.0
     for x, d, hi, lo in zip(base, direction, uppers, lowers):
         if d > 0 and x + d > hi:

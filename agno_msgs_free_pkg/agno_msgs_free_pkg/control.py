@@ -123,27 +123,38 @@ class AttitudeGains:
 
 class FlightController:
     """Position (adaptive backstepping) + attitude (NFTSMC) control: measured state and reference ->
-    desired total [T, tau_x, tau_y, tau_z] (N, N m, body FLU)."""
+    desired total [T, tau_x, tau_y, tau_z] (N, N m, body FLU).
+
+    The update is written in Python floats (no small numpy arrays): it runs at every control step of the ROS node
+    and of every offline run; test_kernels_speedup checks it against the vector forms of the module docstring."""
 
     def __init__(self, params: VehicleParams = VehicleParams(), position: PositionGains = PositionGains(),
                  attitude: AttitudeGains = AttitudeGains()) -> None:
         self.params, self.position_gains, self.attitude_gains = params, position, attitude
-        self._inertia = np.asarray(params.inertia, dtype=float)
-        self._c1, self._c2 = np.asarray(position.c1), np.asarray(position.c2)
+        self._c1, self._c2 = tuple(position.c1), tuple(position.c2)
         self._alpha, self._beta = tuple(attitude.alpha), tuple(attitude.beta)
         self._k1, self._k2 = tuple(attitude.k1), tuple(attitude.k2)
         self._acc_max = tuple(attitude.max_angular_acceleration)
+        self._tan_tilt = math.tan(position.max_tilt)
         self.reset()
 
     def reset(self) -> None:
-        self.disturbance = np.zeros(3)
+        self._disturbance = [0.0] * 3
         self._tilt: list | None = None  # command filter state [phi, theta, phi_dot, theta_dot]
         self._t: float | None = None
 
+    @property
+    def disturbance(self) -> np.ndarray:
+        """The adapted disturbance d^ (world ENU, N), (3,)."""
+        return np.array(self._disturbance)
+
+    @disturbance.setter
+    def disturbance(self, value) -> None:
+        self._disturbance = np.asarray(value, dtype=float).reshape(3).tolist()
+
     def healthy(self) -> bool:
         """Whether the running state (adapted disturbance, tilt command filter, time) is finite."""
-        values = [*self.disturbance.tolist(), *(self._tilt or ()), self._t or 0.0]
-        return math.isfinite(sum(values))
+        return math.isfinite(sum(self._disturbance) + sum(self._tilt or ()) + (self._t or 0.0))
 
     def with_gains(self, position: PositionGains, attitude: AttitudeGains) -> FlightController:
         """A controller with new gains that continues this one's state (the adapted disturbance, re-clipped to
@@ -151,49 +162,62 @@ class FlightController:
         a non-finite state is not carried over (the new controller starts afresh)."""
         new = FlightController(self.params, position, attitude)
         if self.healthy():
-            new.disturbance = self.disturbance.copy()
+            new._disturbance = list(self._disturbance)
             new._tilt = None if self._tilt is None else list(self._tilt)
             new._t = self._t
         return new
 
     def update(self, t: float, eta: np.ndarray, eta_dot: np.ndarray, ref: Reference) -> np.ndarray:
+        """Desired [T (N), tau (N m, body FLU)] at time t (s) for the measured eta, eta_dot and the reference."""
+        t = float(t)  # a numpy time would turn every state update below into slow numpy-scalar arithmetic
         dt = 0.0 if self._t is None else max(0.0, t - self._t)
         self._t = t
-        force = self._position(dt, eta, eta_dot, ref)
-        xi, xi_dot = eta[3:].tolist(), eta_dot[3:].tolist()
-        sf, cf, st, ct, sp, cp = (f(a) for a in xi for f in (math.sin, math.cos))
+        eta, eta_dot = np.asarray(eta, dtype=float).tolist(), np.asarray(eta_dot, dtype=float).tolist()
+        r_eta, r_dot, r_ddot = ref.eta.tolist(), ref.eta_dot.tolist(), ref.eta_ddot.tolist()
+        force = self._position(dt, eta, eta_dot, r_eta, r_dot, r_ddot)
+        xi, xi_dot = eta[3:], eta_dot[3:]
+        phi, theta, psi = xi
+        sf, cf, st, ct, sp, cp = (math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi),
+                                  math.cos(psi))
         # T = F . (R e3): thrust along the current body z.
         body_z = (cp * st + sp * sf * ct, sp * st - cp * sf * ct, cf * ct)
         thrust = max(0.0, force[0] * body_z[0] + force[1] * body_z[1] + force[2] * body_z[2])
-        xi_d, xi_d_dot, xi_d_ddot = self._filter(dt, self._tilt_from_force(force, ref.eta[5]), ref)
+        xi_d, xi_d_dot, xi_d_ddot = self._filter(dt, self._tilt_from_force(force, r_eta[5]), r_eta, r_dot, r_ddot)
         return np.array([thrust, *self._attitude(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot)])
 
-    def _position(self, dt: float, eta, eta_dot, ref: Reference) -> np.ndarray:
+    def _position(self, dt: float, eta: list, eta_dot: list, r_eta: list, r_dot: list, r_ddot: list) -> list:
+        """World force F (N) of the adaptive backstepping law, tilt-limited; advances d^ by dt (s)."""
         g, m = self.position_gains, self.params.mass
-        e_v = eta_dot[:3] - ref.eta_dot[:3]
-        e1 = eta[:3] - ref.eta[:3]
-        e2 = e_v + self._c1 * e1
-        d_dot = g.gamma * (e2 - g.sigma * self.disturbance)
-        self.disturbance = np.clip(self.disturbance + dt * d_dot, -g.d_max, g.d_max)
-        force = m * (ref.eta_ddot[:3] - self._c1 * e_v - e1 - self._c2 * e2) - self.disturbance
+        force, disturbance = [], []
+        for i in range(3):
+            e_v = eta_dot[i] - r_dot[i]
+            e1 = eta[i] - r_eta[i]
+            e2 = e_v + self._c1[i] * e1
+            d = self._disturbance[i]
+            d = min(max(d + dt * (g.gamma * (e2 - g.sigma * d)), -g.d_max), g.d_max)
+            disturbance.append(d)
+            force.append(m * (r_ddot[i] - self._c1[i] * e_v - e1 - self._c2[i] * e2) - d)
+        self._disturbance = disturbance
         force[2] += m * self.params.g
         # Keep thrust up and tilt bounded: scale the horizontal demand, never the vertical.
         force[2] = max(force[2], 0.2 * m * self.params.g)
         horizontal = math.hypot(force[0], force[1])
-        limit = math.tan(g.max_tilt) * force[2]
+        limit = self._tan_tilt * force[2]
         if horizontal > limit:
-            force[:2] *= limit / horizontal
+            scale = limit / horizontal
+            force[0] *= scale
+            force[1] *= scale
         return force
 
     @staticmethod
-    def _tilt_from_force(force: np.ndarray, yaw: float) -> tuple[float, float]:
+    def _tilt_from_force(force, yaw: float) -> tuple[float, float]:
         c, s = math.cos(yaw), math.sin(yaw)
         bx = c * force[0] + s * force[1]
         by = -s * force[0] + c * force[1]
         bz = force[2]
         return math.atan2(-by, bz), math.atan2(bx, math.hypot(by, bz))
 
-    def _filter(self, dt: float, tilt_cmd: tuple[float, float], ref: Reference):
+    def _filter(self, dt: float, tilt_cmd: tuple[float, float], r_eta: list, r_dot: list, r_ddot: list):
         """Critically damped 2nd-order command filter on (phi, theta); yaw comes from the reference."""
         wn = self.attitude_gains.filter_bandwidth
         if self._tilt is None:
@@ -205,11 +229,11 @@ class FlightController:
             angle = [a + dt * r for a, r in zip(angle, rate)]
             self._tilt = [*angle, *rate]
         accel = [wn * wn * (c - a) - 2 * wn * r for a, r, c in zip(angle, rate, tilt_cmd)]
-        yaw = ref.eta[5], ref.eta_dot[5], ref.eta_ddot[5]
-        return [*angle, yaw[0]], [*rate, yaw[1]], [*accel, yaw[2]]
+        return [*angle, r_eta[5]], [*rate, r_dot[5]], [*accel, r_ddot[5]]
 
     def _attitude(self, xi: list, xi_dot: list, xi_d: list, xi_d_dot: list, xi_d_ddot: list) -> list:
         g = self.attitude_gains
+        g1, g2 = g.g1, g.g2
         xi_ddot_cmd = []
         for i in range(3):
             e = xi[i] - xi_d[i]
@@ -217,8 +241,8 @@ class FlightController:
                 e = wrap_angle(e)
             e_dot = xi_dot[i] - xi_d_dot[i]
             alpha, beta = self._alpha[i], self._beta[i]
-            s = e + alpha * sig(e, g.g1) + beta * sig(e_dot, g.g2)
-            equivalent = sig(e_dot, 2 - g.g2) * (1 + alpha * g.g1 * abs(e) ** (g.g1 - 1)) / (beta * g.g2)
+            s = e + alpha * sig(e, g1) + beta * sig(e_dot, g2)
+            equivalent = sig(e_dot, 2 - g2) * (1 + alpha * g1 * abs(e) ** (g1 - 1)) / (beta * g2)
             cmd = xi_d_ddot[i] - equivalent - self._k1[i] * s - self._k2[i] * sig(s, g.rho)
             # Stay inside what the rotors can deliver: a saturated NFTSMC loses its reaching property and
             # drags the position loop with it.

@@ -11,10 +11,14 @@ CHANNELS = ("fx", "fy", "fz", "mz")
 
 
 def world_channels(wrench: np.ndarray, xi: np.ndarray) -> np.ndarray:
-    """[f_x, f_y, f_z, m_z] from [f_ex world, M_ex body] at attitude xi: m_z = (R(xi) M_body)_z."""
-    sf, cf = math.sin(xi[0]), math.cos(xi[0])
-    st, ct = math.sin(xi[1]), math.cos(xi[1])
-    return np.array([wrench[0], wrench[1], wrench[2], -cf * st * wrench[3] + sf * wrench[4] + cf * ct * wrench[5]])
+    """[f_x, f_y, f_z, m_z] from [f_ex world, M_ex body] at attitude xi: m_z = (R(xi) M_body)_z.
+
+    In Python floats (numpy scalars cost several times more): the closed loop calls it at every step."""
+    f1, f2, f3, m1, m2, m3 = np.asarray(wrench, dtype=float).tolist()
+    phi, theta = float(xi[0]), float(xi[1])
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    return np.array([f1, f2, f3, -cf * st * m1 + sf * m2 + cf * ct * m3])
 
 
 def rmse(estimate: np.ndarray, truth: np.ndarray) -> dict[str, float]:

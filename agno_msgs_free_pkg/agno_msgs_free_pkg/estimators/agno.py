@@ -92,6 +92,7 @@ class AdaptiveGainObserver:
         self.params, self.dt, self.config, self.name = params, dt, config, name
         self._w = None if config.bandwidth is None else tuple(config.bandwidth)
         self._wf = None if config.output_filter is None else tuple(config.output_filter)
+        self._inertia = tuple(float(i) for i in params.inertia)
         self.reset()
 
     def reset(self) -> None:
@@ -116,20 +117,21 @@ class AdaptiveGainObserver:
                 j13 * v[3] + j23 * v[4] + j33 * v[5]]
 
     def update(self, t: float, eta, eta_dot, u) -> np.ndarray:
-        dt, eta, eta_dot, u = check_sample(self._t, t, eta, eta_dot, u)
+        dt, eta, rates, u = check_sample(self._t, t, eta, eta_dot, u)
         cfg, m = self.config, self.params.mass
-        a, b, c = self.params.inertia
-        _, _, _, phi, theta, psi = eta.tolist()
-        rates = eta_dot.tolist()
-        dphi, dtheta, dpsi = rates[3:]
-        thrust, tau1, tau2, tau3 = u.tolist()
+        a, b, c = self._inertia
+        phi, theta, psi = eta[3:]
+        r1, r2, r3, dphi, dtheta, dpsi = rates
+        thrust, tau1, tau2, tau3 = u
         sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
         # J = Theta^T I Theta (eq. 17 with the corrected Theta); J12 = 0.
         j = (a * ct * ct + c * st * st, (c - a) * cf * st * ct, b, b * sf,
              a * cf * cf * st * st + b * sf * sf + c * cf * cf * ct * ct)
         if self._w is None:
-            kappa = cfg.k0 + cfg.k1 * math.sqrt(sum(x * x for x in rates)) + cfg.k2 * max(m, _max_eigenvalue(j))
-            self._kappa, self._tau_c = kappa, max(m, _max_eigenvalue(j)) / kappa
+            inertia_norm = max(m, _max_eigenvalue(j))  # |M|_2 = max(m, lambda_max(J))
+            speed = math.sqrt(r1 * r1 + r2 * r2 + r3 * r3 + dphi * dphi + dtheta * dtheta + dpsi * dpsi)
+            kappa = cfg.k0 + cfg.k1 * speed + cfg.k2 * inertia_norm
+            self._kappa, self._tau_c = kappa, inertia_norm / kappa
         else:
             kappa = 0.0
             # Envelope time constant: 1/w (first order) or 1/(zeta w) (with integral action).

@@ -34,8 +34,10 @@ class WrenchEstimator(Protocol):
     def diagnostics(self) -> dict[str, float]: ...
 
 
-def check_sample(t_prev: float | None, t: float, eta, eta_dot, u) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-    """Validate one sample; returns (dt or 0.0 on the first call, eta, eta_dot, u) as float arrays.
+def check_sample(t_prev: float | None, t: float, eta, eta_dot, u
+                 ) -> tuple[float, list[float], list[float], list[float]]:
+    """Validate one sample; returns (dt or 0.0 on the first call, eta, eta_dot, u) as lists of Python floats (the
+    estimators' scalar updates run on them: arithmetic on numpy scalars costs several times more).
 
     Raises ValueError with the reason: non-finite values, wrong shapes, time not increasing, or (the subclass
     model.SingularAttitudeError) a roll within the ZXY singular band, where no estimate is computed.
@@ -45,13 +47,14 @@ def check_sample(t_prev: float | None, t: float, eta, eta_dot, u) -> tuple[float
     u = np.asarray(u, dtype=float)
     if eta.shape != (6,) or eta_dot.shape != (6,) or u.shape != (4,):
         raise ValueError(f"expected eta (6,), eta_dot (6,), u (4,); got {eta.shape}, {eta_dot.shape}, {u.shape}")
+    eta, eta_dot, u = eta.tolist(), eta_dot.tolist(), u.tolist()
     # A sum is finite only if every term is (nan and inf propagate); cheaper than three isfinite calls.
-    if not math.isfinite(float(t) + sum(eta.tolist()) + sum(eta_dot.tolist()) + sum(u.tolist())):
+    if not math.isfinite(float(t) + sum(eta) + sum(eta_dot) + sum(u)):
         raise ValueError("non-finite input sample")
     check_attitude(eta[3])
     if t_prev is None:
         return 0.0, eta, eta_dot, u
     dt = float(t) - t_prev
     if dt <= 0:
-        raise ValueError(f"time must increase: t={t} after t={t_prev}; call reset() after a time jump")
+        raise ValueError(f"time must increase: t={float(t)} after t={t_prev}; call reset() after a time jump")
     return dt, eta, eta_dot, u

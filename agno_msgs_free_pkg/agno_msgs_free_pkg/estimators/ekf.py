@@ -276,10 +276,10 @@ class ExtendedKalmanFilter:
         if first:
             self._x[:6], self._x[6:12] = eta, eta_dot
             return np.zeros(6)
-        x, phi = _taylor(self._x.tolist(), u.tolist(), dt, self.params)
+        x, phi = _taylor(self._x.tolist(), u, dt, self.params)
         p = phi @ self._p @ phi.T
         p.ravel()[::19] += self._q * dt  # p is a fresh C-contiguous array, so ravel() is a view
-        x = self._correct(x, p, eta.tolist() + eta_dot.tolist())
+        x = self._correct(x, p, eta + eta_dot)
         self._x = np.array(x)
         roll, pitch = x[3], x[4]
         cf = math.cos(roll)
