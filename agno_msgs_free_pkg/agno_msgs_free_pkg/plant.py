@@ -165,6 +165,24 @@ class PlantState:
     def from_vector(cls, x: np.ndarray) -> PlantState:
         return cls(x[0:3].copy(), x[3:6].copy(), x[6:10] / np.linalg.norm(x[6:10]), x[10:13].copy())
 
+    def as_list(self) -> list[float]:
+        """as_vector() as Python floats (the plant's RK4 runs on them)."""
+        return [*self.position.tolist(), *self.velocity.tolist(), *self.quaternion.tolist(), *self.body_rate.tolist()]
+
+    @classmethod
+    def from_list(cls, x: list[float]) -> PlantState:
+        """from_vector() of 13 Python floats (the quaternion normalized)."""
+        qw, qx, qy, qz = x[6:10]
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        return cls(np.array(x[0:3]), np.array(x[3:6]), np.array([qw / norm, qx / norm, qy / norm, qz / norm]),
+                   np.array(x[10:13]))
+
+    def measurement(self) -> tuple[np.ndarray, np.ndarray]:
+        """(eta(), eta_dot()) with one quaternion -> Euler conversion."""
+        xi = euler_from_quaternion(self.quaternion.tolist())
+        return (np.concatenate([self.position, xi]),
+                np.concatenate([self.velocity, body_rates_to_euler_rates(xi, self.body_rate.tolist())]))
+
     @classmethod
     def at_rest(cls, eta: np.ndarray | None = None) -> PlantState:
         eta = np.zeros(6) if eta is None else np.asarray(eta, dtype=float)
@@ -178,6 +196,17 @@ class PlantState:
         """[v_world, Euler rates] (m/s, rad/s)."""
         xi = euler_from_quaternion(self.quaternion.tolist())
         return np.concatenate([self.velocity, body_rates_to_euler_rates(xi, self.body_rate.tolist())])
+
+
+def _body_z_and_torque(qw: float, qx: float, qy: float, qz: float, mx: float, my: float,
+                       mz: float) -> tuple[float, ...]:
+    """(R e3, R^T m) for the unit quaternion q (body -> world) and a world torque m: body z in world and the torque
+    in body axes, in scalars (the plant's RK4 calls it 4 times per substep)."""
+    zx, zy, zz = 2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)
+    r00, r01 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz)
+    r10, r11 = 2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz)
+    r20, r21 = 2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx)
+    return zx, zy, zz, r00 * mx + r10 * my + r20 * mz, r01 * mx + r11 * my + r21 * mz, zx * mx + zy * my + zz * mz
 
 
 class RigidBodyPlant:
@@ -205,28 +234,21 @@ class RigidBodyPlant:
         if isinstance(self.actuators, CarrierActuators):  # the carrier's rotors and allocator (component view)
             self.limits, self.allocator = self.actuators.limits, self.actuators.allocator
         self._inertia = np.asarray(params.inertia, dtype=float)
+        self._constants = (float(params.mass), float(params.g), *(float(i) for i in params.inertia))
         self.state = state if state is not None else PlantState.at_rest()
         self.time = 0.0
 
     def derivative(self, x: list, u: list, wrench_world) -> list:
         """d/dt of the flat state [p, v, q, omega] (13 floats) under total u = [T, tau_body] and the world
         wrench [f, torque] (N, N m). Written in scalars: it runs 4 times per RK4 substep."""
-        m, g = self.params.mass, self.params.g
-        ia, ib, ic = self.params.inertia
+        m, g, ia, ib, ic = self._constants
         qw, qx, qy, qz = x[6:10]
         norm = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         qw, qx, qy, qz = qw * norm, qx * norm, qy * norm, qz * norm
         p_, q_, r_ = x[10:13]
         fx, fy, fz, mx, my, mz = wrench_world
         thrust = u[0]
-        # Third column of R (body z in world) and R^T applied to the world torque.
-        zx, zy, zz = 2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)
-        r00, r01 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz)
-        r10, r11 = 2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz)
-        r20, r21 = 2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx)
-        bx = r00 * mx + r10 * my + r20 * mz
-        by = r01 * mx + r11 * my + r21 * mz
-        bz = zx * mx + zy * my + zz * mz
+        zx, zy, zz, bx, by, bz = _body_z_and_torque(qw, qx, qy, qz, mx, my, mz)
         return [
             x[3], x[4], x[5],
             (thrust * zx + fx) / m, (thrust * zy + fy) / m, (thrust * zz + fz) / m - g,
@@ -248,24 +270,25 @@ class RigidBodyPlant:
         if cx or cy:  # torque about the true CoM: tau - c x (0, 0, T)
             uf = [uf[0], uf[1] - cy * uf[0], uf[2] + cx * uf[0], uf[3]]
         h = dt / self.substeps
-        x, t = self.state.as_vector().tolist(), self.time
+        half, sixth = h / 2, h / 6
+        x, t = self.state.as_list(), self.time
         w_next = human(t).tolist()
         for _ in range(self.substeps):
-            w0, wh, w_next = w_next, human(t + h / 2).tolist(), human(t + h).tolist()
+            w0, wh, w_next = w_next, human(t + half).tolist(), human(t + h).tolist()
             k1 = self.derivative(x, uf, w0)
-            k2 = self.derivative([a + h / 2 * b for a, b in zip(x, k1)], uf, wh)
-            k3 = self.derivative([a + h / 2 * b for a, b in zip(x, k2)], uf, wh)
+            k2 = self.derivative([a + half * b for a, b in zip(x, k1)], uf, wh)
+            k3 = self.derivative([a + half * b for a, b in zip(x, k2)], uf, wh)
             k4 = self.derivative([a + h * b for a, b in zip(x, k3)], uf, w_next)
-            x = [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+            x = [a + sixth * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
             t += h
-        self.state = PlantState.from_vector(np.array(x))
+        self.state = PlantState.from_list(x)
         self.time = t
         return u
 
     def true_wrench(self, human: HumanWrench) -> np.ndarray:
         """[f_ex world (N), M_ex body (N m)] acting now: the quantities of eq. 5."""
-        w = human(self.time)
-        return np.concatenate([w[:3], rotation_from_quaternion(self.state.quaternion).T @ w[3:]])
+        fx, fy, fz, mx, my, mz = human(self.time).tolist()
+        return np.array([fx, fy, fz, *_body_z_and_torque(*self.state.quaternion.tolist(), mx, my, mz)[3:]])
 
     def attachment_wrenches(self, u_q: np.ndarray, human: HumanWrench = no_push) -> np.ndarray:
         """Forces f_j (world, N) and torques mu_j (body, N m) each quadrotor exerts on the beam (eq. 3),

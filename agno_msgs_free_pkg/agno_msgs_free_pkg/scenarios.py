@@ -131,7 +131,8 @@ class Scenario:
             fx, fy, fz, mz = rows[0] if i == 0 else rows[-1]
         else:
             a = (t - times[i - 1]) / (times[i] - times[i - 1])
-            fx, fy, fz, mz = (lo + a * (hi - lo) for lo, hi in zip(rows[i - 1], rows[i]))
+            (f0, f1, f2, f3), (g0, g1, g2, g3) = rows[i - 1], rows[i]
+            fx, fy, fz, mz = f0 + a * (g0 - f0), f1 + a * (g1 - f1), f2 + a * (g2 - f2), f3 + a * (g3 - f3)
         return np.array([fx, fy, fz, 0.0, 0.0, mz])
 
     def scaled(self, force: float, torque: float, name: str | None = None) -> Scenario:
@@ -348,6 +349,7 @@ class MeasurementNoise:
     def __post_init__(self) -> None:
         if not all(np.isfinite(v) and v >= 0 for v in self.sigmas()):
             raise ValueError(f"MeasurementNoise: sigmas must be finite and >= 0, got {self}")
+        object.__setattr__(self, "_sigmas", self.sigmas())  # sample() runs every step: no np.repeat there
 
     def sigmas(self) -> np.ndarray:
         """Standard deviations of [eta (6), eta_dot (6)]."""
@@ -355,5 +357,5 @@ class MeasurementNoise:
 
     def sample(self, eta: np.ndarray, eta_dot: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Noisy copies of (eta, eta_dot); draws 12 normals from rng."""
-        noise = rng.standard_normal(12) * self.sigmas()
+        noise = rng.standard_normal(12) * self._sigmas
         return eta + noise[:6], eta_dot + noise[6:]

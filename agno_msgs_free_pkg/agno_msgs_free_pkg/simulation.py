@@ -108,7 +108,7 @@ class MeasuredPlant:
 
     def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(eta, eta_dot) true and as measured (equal without noise), for the current state."""
-        eta, eta_dot = self.plant.state.eta(), self.plant.state.eta_dot()
+        eta, eta_dot = self.plant.state.measurement()
         measured = (eta, eta_dot) if self.noise is None else self.noise.sample(eta, eta_dot, self.rng)
         return eta, eta_dot, *measured
 
