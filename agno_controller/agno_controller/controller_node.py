@@ -217,7 +217,7 @@ class ControllerNode(GuardedNode):
         return value
 
     def _apply(self, settings: ControllerSettings) -> None:
-        old, self.settings = self.settings, settings
+        self.settings = settings
         if self.controller is None:
             self.controller = FlightController(self.params, settings.position, settings.attitude)
         elif (settings.position, settings.attitude) != (self.controller.position_gains, self.controller.attitude_gains):
@@ -229,11 +229,9 @@ class ControllerNode(GuardedNode):
             newest = None if self._stream is None else self._stream.newest
             self._stream = StreamClock(settings.max_stamp_jump)
             self._stream.newest = newest
-        if old is None or old.reference_timeout != settings.reference_timeout:
-            if self._release_timer is not None:
-                self.destroy_timer(self._release_timer)
-            period = min(0.01, max(1e-3, settings.reference_timeout / 5))
-            self._release_timer = self.create_timer(period, self._release, clock=steady_clock())
+        if self._release_timer is None:
+            self._release_timer = self.create_release_timer(settings.reference_timeout, self._release)
+        self._release_timer.set_timeout(settings.reference_timeout)
 
     # ----------------------------------------------------------------------------------- inputs
 
@@ -302,6 +300,8 @@ class ControllerNode(GuardedNode):
                                           f"{self.settings.reference_timeout} s: using the latest before it",
                                           throttle_duration_sec=1.0)
             self._control(pair.stamp, *pair.primary, pair.secondary, pair.exact)
+        if self._release_timer is not None:
+            self._release_timer.track(self.pairing.pending > 0)
 
     def _control(self, key: int, t: float, stamp, eta, eta_dot, ref: Reference | None, exact: bool) -> None:
         if ref is None:

@@ -387,8 +387,7 @@ class EstimatorNode(GuardedNode):
         self._settings: EstimatorSettings | None = None
         self._screen: ScreenedEstimator | None = None  # the estimator behind the core's screening rules
         self._pairing: StampPairing | None = None
-        self._pending_timer = None
-        self._timer_running = False  # the pending timer (released samples waiting for their control)
+        self._pending_timer = None  # runs while odometry waits for its control
         self._stream: StreamClock | None = None  # the odometry stream's time rule (newest accepted stamp)
         self.counts = dict.fromkeys((
             "odometry_received", "controls_received", "samples", "resent", "exact_pairs", "stale_pairs",
@@ -426,8 +425,7 @@ class EstimatorNode(GuardedNode):
         else:
             self.create_state_subscription(JointState, "rotor_input", self._on_rotor_input, depth, mode)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._pending_timer = self.create_timer(self._settings.control_timeout / 2, self._on_pending_timer,
-                                                clock=steady, autostart=False)
+        self._pending_timer = self.create_release_timer(self._settings.control_timeout, self._on_pending_timer)
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics, clock=steady)
 
     def _apply(self, settings: EstimatorSettings) -> None:
@@ -456,7 +454,7 @@ class EstimatorNode(GuardedNode):
             self._pairing = StampPairing("previous", timeout=settings.control_timeout, max_pending=max(8, depth))
         self._pairing.timeout = settings.control_timeout
         if self._pending_timer is not None:
-            self._pending_timer.timer_period_ns = int(settings.control_timeout / 2 * 1e9)
+            self._pending_timer.set_timeout(settings.control_timeout)
 
     # ------------------------------------------------------------------ public read-outs
 
@@ -573,13 +571,8 @@ class EstimatorNode(GuardedNode):
     def _release(self, now: float) -> None:
         for pair in self._pairing.ready(now):
             self._process(pair)
-        waiting = self._pairing.pending > 0
-        if waiting != self._timer_running and self._pending_timer is not None:
-            if waiting:
-                self._pending_timer.reset()
-            else:
-                self._pending_timer.cancel()
-            self._timer_running = waiting
+        if self._pending_timer is not None:
+            self._pending_timer.track(self._pairing.pending > 0)
 
     def _process(self, pair: Pair) -> None:
         self.counts["exact_pairs" if pair.exact else "stale_pairs"] += 1

@@ -61,6 +61,24 @@ def with_depth(qos: QoSProfile, depth: int) -> QoSProfile:
 ERROR_LOG_THROTTLE = 1.0  # s (wall) between logged errors of one callback, or warnings of one counter (note)
 
 
+class ReleaseTimer:
+    """See GuardedNode.create_release_timer: ``track(waiting)`` after every pairing change starts or stops it."""
+
+    def __init__(self, timer) -> None:
+        self.timer, self.running = timer, False
+
+    def track(self, waiting: bool) -> None:
+        if waiting != self.running:
+            if waiting:
+                self.timer.reset()
+            else:
+                self.timer.cancel()
+            self.running = waiting
+
+    def set_timeout(self, timeout: float) -> None:
+        self.timer.timer_period_ns = int(timeout / 2 * 1e9)
+
+
 class GuardedNode(Node):
     """An rclpy Node whose every subscription, timer and service callback (rclpy's parameter services included:
     they are created through ``create_service``) runs inside one boundary: an exception is caught, counted in
@@ -149,6 +167,12 @@ class GuardedNode(Node):
         what = f"timer {getattr(callback, '__name__', repr(callback))}"  # a functools.partial has no __name__
         return super().create_timer(timer_period_sec, self._guarded(what, callback),
                                     *args, **kwargs)
+
+    def create_release_timer(self, timeout: float, release: Callable[[], None]) -> ReleaseTimer:
+        """A steady-clock timer calling ``release`` every timeout / 2 s while samples wait for their partner (the
+        node's pairing), stopped while none waits: no wake-ups on an idle or fully paired stream."""
+        return ReleaseTimer(self.create_timer(timeout / 2, release, clock=Clock(clock_type=ClockType.STEADY_TIME),
+                                              autostart=False))
 
     def create_state_subscription(self, msg_type, topic: str, callback: Callable, depth: int, mode: str) -> None:
         """A subscription to a state stream with the QoS ``mode`` (the node's ``qos`` parameter): "reliable",

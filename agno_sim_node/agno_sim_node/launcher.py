@@ -53,6 +53,7 @@ GRAPH_TIMEOUT_S = 30.0  # s to wait for the nodes to discover each other before 
 SETTLE_S = 2.0  # s between a connected graph and the simulator's start (endpoint matching completes)
 START_HOLD_S = 1.0  # s the simulator holds and re-sends step 0 once its readers matched (their side may lag)
 DRAIN_S = 3.0  # s without a new sample after which the end-of-run drain gives up
+REAL_TIME_REFERENCE_WAIT_S = 1e-3  # s a real-time controller waits for the reference stamped like its odometry
 CARRIER = "paper_carrier"  # the default vehicle (agno_msgs_free_pkg.vehicles preset)
 PROGRESS_TTY_S, PROGRESS_LOG_S = 0.5, 10.0  # s (wall) between progress reports on a terminal / in a log
 WAIT_REPORT_S = 2.0  # s (wall) between "waiting for ..." lines while the graph connects
@@ -131,6 +132,9 @@ def plan(args: argparse.Namespace) -> list[Child]:
     bindir = Path(sys.executable).parent
     # Lockstep waits for exact pairs (a wall-time hiccup must not make one stale); real time must not wait.
     pairing_timeout = 2.0 if args.lockstep else 0.05
+    # In real time the controller is the vehicle's: it must command every tick with the reference it has (the
+    # admittance's answer to this sample comes a chain of callbacks later), as a flight stack holds its setpoint.
+    reference_timeout = pairing_timeout if args.lockstep else REAL_TIME_REFERENCE_WAIT_S
     # Only the driver is in the lockstep chain; other estimators (and the recorder) may lag and must not lose
     # samples: deep histories on every state publisher and subscription (a publisher's keep-last 10 overwrote
     # samples a loaded non-driver estimator had not taken yet).
@@ -163,7 +167,7 @@ def plan(args: argparse.Namespace) -> list[Child]:
         {"wrench_estimate": f"wrench/{args.driver}"})]))
     children.append(Child("controller", [str(bindir / "controller"), *_ros_args(
         "controller", args.namespace, controller_yaml,
-        {"use_sim_time": True, "reference_timeout": pairing_timeout, "queue_depth": queue_depth,
+        {"use_sim_time": True, "reference_timeout": reference_timeout, "queue_depth": queue_depth,
          "vehicle": args.vehicle}, {})]))
     children.append(Child("plant_sim", [str(bindir / "plant_sim"), *_ros_args(
         "plant_sim", args.namespace, [config_file("agno_sim_node", "plant_sim.yaml")], sim_overrides, {})]))
@@ -463,7 +467,7 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: interrupted.set())
     monitor = Monitor(args.namespace, args.estimators)
-    if args.compose and args.executor == "events":  # the one executor of the composed process
+    if args.executor == "events":  # the monitor too (and the one executor of a composed process)
         from rclpy.experimental import EventsExecutor
 
         monitor.executor.remove_node(monitor.node)
