@@ -13,7 +13,7 @@ PKG_META := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/pyproject.toml
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export MPLBACKEND ?= Agg
 
-.PHONY: venv test demo sim bench sweep lint
+.PHONY: venv test demo sim bench sweep study lint
 
 venv: $(STAMP)
 
@@ -47,6 +47,10 @@ bench: venv
 
 sweep: venv
 	$(PY) test/bench/sweep_estimators.py
+
+# The published robustness study (1000 seeded closed loops with model mismatch; README "Robustness study").
+study: venv
+	$(VENV)/bin/agno-batch --study robustness --workers 2 --out out/robustness
 
 lint: venv
 	$(VENV)/bin/ruff check .

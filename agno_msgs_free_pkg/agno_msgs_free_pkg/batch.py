@@ -39,6 +39,7 @@ import numpy as np
 
 from .estimators import available_estimators
 from .metrics import CHANNELS, rmse
+from .scenarios import read_mapping
 from .simulation import ClosedLoopDiverged, SimulationLog, run_closed_loop
 from .study import (
     PERTURBATIONS,
@@ -426,26 +427,11 @@ def available_studies() -> list[str]:
 def load_study(name_or_path: str | Path) -> tuple[StudyConfig, dict]:
     """(StudyConfig, {runs, seed, estimators} given in the file) from a shipped study's name (available_studies) or a
     YAML study file (fields: STUDY_FILE_FIELDS). Errors name the file and the field."""
-    import yaml  # PyYAML only when a file is read
-
     path = Path(name_or_path)
     if str(name_or_path) in available_studies():
         path = Path(str(resources.files(__package__).joinpath("studies", f"{name_or_path}.yaml")))
     try:
-        try:
-            data = yaml.safe_load(path.read_text())
-        except OSError as err:
-            raise ValueError(f"cannot read it ({err.strerror})") from None
-        except yaml.YAMLError as err:
-            mark = getattr(err, "problem_mark", None)
-            where = f" at line {mark.line + 1}" if mark is not None else ""
-            raise ValueError(f"not valid YAML{where}: {getattr(err, 'problem', None) or err}") from None
-        if not isinstance(data, dict):
-            raise ValueError(f"expected a mapping with the fields {', '.join(STUDY_FILE_FIELDS)}")
-        unknown = sorted(str(k) for k in data if k not in STUDY_FILE_FIELDS)
-        if unknown:
-            raise ValueError(f"unknown field(s) {unknown}; expected: "
-                             + "; ".join(f"{k} ({v})" for k, v in STUDY_FILE_FIELDS.items()))
+        data = read_mapping(path, STUDY_FILE_FIELDS)
         if data.get("vary") is not None and not isinstance(data["vary"], dict):
             raise ValueError(f"field 'vary': expected {STUDY_FILE_FIELDS['vary']}, got {data['vary']!r}")
         estimators = data.get("estimators")

@@ -294,28 +294,34 @@ def _numbers(field: str, row, size: int, expected: str) -> tuple[float, ...]:
     return tuple(float(v) for v in row)
 
 
+def read_mapping(path: Path, fields: dict[str, str]) -> dict:
+    """The YAML mapping in ``path`` whose keys are all among ``fields`` (name -> what it holds); ValueError with
+    the reason (unreadable, not YAML with the line and column, not a mapping, unknown fields and what is expected)."""
+    import yaml  # PyYAML only when a file is loaded: the built-in scenarios need no parser
+
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as err:
+        raise ValueError(f"cannot read it ({err.strerror})") from None
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise ValueError(f"not valid YAML{where}: {getattr(err, 'problem', None) or err}") from None
+    if not isinstance(data, dict):
+        got = "an empty file" if data is None else f"a {type(data).__name__}"
+        raise ValueError(f"expected a mapping with the fields {', '.join(fields)}, got {got}")
+    unknown = sorted(str(k) for k in data if k not in fields)
+    if unknown:
+        raise ValueError(f"unknown field(s) {unknown}; expected: " + "; ".join(f"{k}: {v}" for k, v in fields.items()))
+    return data
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """The scenario in the YAML file ``path`` (shape: the module docstring). Raises ValueError naming the
     file, the field (e.g. ``keyframes[3]``) and what was expected."""
-    import yaml  # PyYAML only when a file is loaded: the built-in scenarios need no parser
-
     path = Path(path)
     try:
-        try:
-            data = yaml.safe_load(path.read_text())
-        except OSError as err:
-            raise ValueError(f"cannot read it ({err.strerror})") from None
-        except yaml.YAMLError as err:
-            mark = getattr(err, "problem_mark", None)
-            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-            raise ValueError(f"not valid YAML{where}: {getattr(err, 'problem', None) or err}") from None
-        if not isinstance(data, dict):
-            got = "an empty file" if data is None else f"a {type(data).__name__}"
-            raise ValueError(f"expected a mapping with the fields {', '.join(_FIELDS)}, got {got}")
-        unknown = sorted(str(k) for k in data if k not in _FIELDS)
-        if unknown:
-            raise ValueError(f"unknown field(s) {unknown}; expected: "
-                             + "; ".join(f"{k}: {v}" for k, v in _FIELDS.items()))
+        data = read_mapping(path, _FIELDS)
         if "keyframes" not in data:
             raise ValueError(f"missing field 'keyframes': expected {_FIELDS['keyframes']}")
         name = data.get("name", path.stem)
