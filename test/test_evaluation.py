@@ -62,6 +62,18 @@ def test_evaluate_screens_bad_rows_as_the_node_does(closed_loop):
     assert np.isfinite(result.estimates_world["agno"]).all()
 
 
+def test_evaluate_withholds_the_rows_whose_input_the_node_refuses(closed_loop):
+    log = closed_loop
+    u = log.u.copy()
+    u[30, 1] = np.nan  # non-finite
+    u[50, 0] = 1e3  # 1000 N: beyond the carrier's 70 N (+ margin)
+    result = evaluate(RecordedRun(log.t, log.eta_meas, log.eta_dot_meas, u, log.truth_world), ["agno"])
+    counts = result.counts["agno"]
+    assert counts["control_non_finite"] == 1 and counts["control_out_of_range"] == 1
+    assert counts["withheld_rejected_control"] == 2 and not result.published["agno"][[30, 50]].any()
+    np.testing.assert_array_equal(result.estimates["agno"][:30], log.estimates["agno"][:30])
+
+
 def test_csv_and_npz_logs_round_trip(closed_loop, tmp_path):
     log = closed_loop
     groups = {"t": log.t, "eta": log.eta_meas, "eta_dot": log.eta_dot_meas, "u": log.u, "truth": log.truth_world}

@@ -33,7 +33,7 @@ from .metrics import CHANNELS, world_channels
 from .model import VehicleParams, euler_rate_matrix, hover_input, rotation_matrix
 from .online import ScreenedEstimator
 from .phases import AIRBORNE, phase_at
-from .screening import SampleTiming, StreamClock
+from .screening import InputLimits, RejectedInput, SampleTiming, StreamClock
 
 AXES = ("x", "y", "z", "phi", "theta", "psi")
 COMPONENTS: dict[str, tuple[str, ...]] = {
@@ -183,10 +183,13 @@ def nominal_period(t: np.ndarray) -> float:
 
 
 def screened_estimates(run: RecordedRun, estimator: WrenchEstimator, hover, timing: SampleTiming,
-                       max_stamp_jump: float = 5.0) -> tuple[np.ndarray, np.ndarray, dict[str, int], float]:
+                       limits: InputLimits, max_stamp_jump: float = 5.0
+                       ) -> tuple[np.ndarray, np.ndarray, dict[str, int], float]:
     """One estimator over the run's rows in log order, under the estimator node's rules (the same core
-    StreamClock and online.ScreenedEstimator the node runs): (held estimates (N, 6), published (N,) bool, counts,
-    seconds spent). Row k's control is u[k], stamped control_t[k] (default: the previous row's t)."""
+    StreamClock, InputLimits and online.ScreenedEstimator the node runs): (held estimates (N, 6), published (N,)
+    bool, counts, seconds spent). Row k's control is u[k], stamped control_t[k] (default: the previous row's t); a
+    u that InputLimits refuses (non-finite, beyond the rotors' range) withholds row k, counted per row (the node
+    counts the control message once, then withholds the sample paired with it)."""
     counts: dict[str, int] = {}
 
     def note(counter: str, _text: str) -> None:
@@ -214,7 +217,13 @@ def screened_estimates(run: RecordedRun, estimator: WrenchEstimator, hover, timi
                 screen.restart()
             sample = screen.admit(key, float(run.t[k]), eta, eta_dot)
             if sample is not None:
-                control = None if control_keys[k] is None else (control_keys[k], u)
+                control = None
+                if control_keys[k] is not None:
+                    try:
+                        control = (control_keys[k], limits.check(u))
+                    except RejectedInput as err:
+                        screen.reject("control", err)
+                        control = (control_keys[k], None)
                 start = time.perf_counter()
                 wrench = screen.estimate(key, sample, control, timing)
                 seconds += time.perf_counter() - start
@@ -243,11 +252,12 @@ def evaluate(run: RecordedRun, estimators: Sequence[str], params=VehicleParams()
     options = options or {}
     body = params.to_params() if hasattr(params, "to_params") else params
     hover = hover_input(body)
+    limits = InputLimits(vehicle=params) if hasattr(params, "to_params") else InputLimits(params)  # the node's
     estimates, world, cost, published, counts = {}, {}, {}, {}, {}
     finite_attitude = np.where(np.isfinite(run.eta[:, 3:]), run.eta[:, 3:], 0.0)
     for name in names:
         estimator = make_estimator(name, params, dt, **options.get(name, {}))
-        out, published[name], counts[name], seconds = screened_estimates(run, estimator, hover, timing)
+        out, published[name], counts[name], seconds = screened_estimates(run, estimator, hover, timing, limits)
         cost[name] = 1e6 * seconds / max(1, counts[name].get("samples", 0))
         estimates[name] = out
         world[name] = np.array([world_channels(e, x) for e, x in zip(out, finite_attitude)])
