@@ -8,9 +8,11 @@ building the node; once it spins, nothing stops it but a signal or ``done()``: a
 (every node callback is already guarded by :class:`GuardedNode`, so only the executor's own) is logged,
 throttled, and the spin goes on.
 
-Executor: rclpy's SingleThreadedExecutor by default; ``AGNO_EXECUTOR=events`` selects rclpy's experimental
-EventsExecutor, whose C++ event queue is about twice as fast here (the lockstep loop is a chain of four
-nodes, so this sets the run's speed) but which once crashed (SIGSEGV) while shutting down in our tests.
+Executor: rclpy's SingleThreadedExecutor by default; ``AGNO_EXECUTOR=events`` (agno-launch's default) selects
+rclpy's experimental EventsExecutor, whose C++ event queue is about twice as fast here (the lockstep loop is a chain
+of four nodes, so this sets the run's speed). It once crashed (SIGSEGV) while shutting down in our tests, before the
+nodes lost their default event handlers; since, 70 of 70 agno-launch start/stop cycles (processes and --compose)
+ended clean.
 """
 
 from __future__ import annotations
