@@ -130,11 +130,11 @@ class ControlAllocator:
         thrust = [a * w0 for a in c0]
         tilt = [a * w1 + b * w2 for a, b in zip(c1, c2)]
         yaw = [a * w3 for a in c3]
-        s_thrust = _feasible_scale([0.0] * 8, thrust, hi)
+        s_thrust = feasible_scale([0.0] * 8, thrust, hi)
         base = [s_thrust * x for x in thrust]
-        s_tilt = _feasible_scale(base, tilt, hi)
+        s_tilt = feasible_scale(base, tilt, hi)
         base = [x + s_tilt * y for x, y in zip(base, tilt)]
-        s_yaw = _feasible_scale(base, yaw, hi)
+        s_yaw = feasible_scale(base, yaw, hi)
         v0, v1, v2, v3 = w0 * s_thrust, w1 * s_tilt, w2 * s_tilt, w3 * s_yaw
         return np.array([a * v0 + b * v1 + c * v2 + d * v3 for a, b, c, d in self._rows])
 
@@ -143,7 +143,7 @@ class ControlAllocator:
         return self.gamma @ u_q
 
 
-def _feasible_scale(base: list, direction: list, upper, lower=0.0) -> float:
+def feasible_scale(base: list, direction: list, upper, lower=0.0) -> float:
     """Largest s in [0, 1] with lower <= base + s direction <= upper elementwise (base assumed feasible); upper
     and lower: one bound for all, or one per element."""
     uppers = upper if isinstance(upper, list | tuple) else repeat(upper)

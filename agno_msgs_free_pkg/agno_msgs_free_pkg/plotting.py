@@ -164,14 +164,19 @@ def _equal_aspect(ax, points: np.ndarray) -> None:
     ax.set_box_aspect(tuple(span / span.max()), zoom=0.9)
 
 
+# Flight phases (phases.FLIGHT_PHASES) shaded by kind: airborne clear (it is what is scored), the ground greyer.
+_FLIGHT_SHADE = {"airborne": 0.0, "on_ground": 0.18, "disarmed": 0.32}
+
+
 def _time_axes(t: np.ndarray, phases: Phases, title: str) -> tuple[Figure, np.ndarray]:
     fig = Figure(figsize=(10, 8.5), layout="constrained")
     axes = fig.subplots(len(CHANNELS), 1, sharex=True, squeeze=False)[:, 0]
     for i, ax in enumerate(axes):
         ax.set_ylabel(_YLABELS[i])
         ax.grid(True, lw=0.4, alpha=0.5)
-        for k, (start, end, label) in enumerate(phases):
-            ax.axvspan(start, end, color="0.5", alpha=0.12 if k % 2 == 0 else 0.22, lw=0)
+        for k, (start, end, label) in enumerate(phases):  # scenario phases alternate, flight phases by kind
+            alpha = _FLIGHT_SHADE.get(label, 0.12 if k % 2 == 0 else 0.22)
+            ax.axvspan(start, end, color="0.5", alpha=alpha, lw=0)
             mid = (start + end) / 2
             if i == 0 and t[0] <= mid <= t[-1]:
                 ax.text(mid, 1.01, label, transform=blended_transform_factory(ax.transData, ax.transAxes),

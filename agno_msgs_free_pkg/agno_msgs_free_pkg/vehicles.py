@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from .allocation import _feasible_scale
+from .allocation import feasible_scale
 from .control import AttitudeGains, PositionGains
 from .model import VehicleParams
 
@@ -489,11 +489,11 @@ class RotorAllocator:
         per = self._per_channel
         thrust, tilt, yaw = (per[:, 0] * w[0]).tolist(), (per[:, 1:3] @ w[1:3]).tolist(), (per[:, 3] * w[3]).tolist()
         zero = [0.0] * len(thrust)
-        s_thrust = _feasible_scale(zero, thrust, self._hi, [min(0.0, lo) for lo in self._lo])
+        s_thrust = feasible_scale(zero, thrust, self._hi, [min(0.0, lo) for lo in self._lo])
         base = [s_thrust * x for x in thrust]
-        s_tilt = _feasible_scale(base, tilt, self._hi, self._lo)
+        s_tilt = feasible_scale(base, tilt, self._hi, self._lo)
         base = [x + s_tilt * y for x, y in zip(base, tilt)]
-        s_yaw = _feasible_scale(base, yaw, self._hi, self._lo)
+        s_yaw = feasible_scale(base, yaw, self._hi, self._lo)
         return per @ (w * np.array([s_thrust, s_tilt, s_tilt, s_yaw]))
 
     def produced(self, thrusts) -> np.ndarray:

@@ -69,7 +69,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
-from agno_msgs_free_pkg.allocation import _feasible_scale
+from agno_msgs_free_pkg.allocation import feasible_scale
 from agno_msgs_free_pkg.conventions import to_rep105
 from agno_msgs_free_pkg.evaluation import FlightLog, RecordedRun, control_stamps_applied, inputs_applied
 from agno_msgs_free_pkg.model import (
@@ -367,9 +367,9 @@ def px4_motor_thrusts(mixer: np.ndarray, setpoint) -> np.ndarray:
     roll, pitch, yaw, collective = (float(x) for x in setpoint)
     base = (mixer[:, 3] * min(max(collective, 0.0), 1.0)).tolist()
     tilt = (mixer[:, 0] * roll + mixer[:, 1] * pitch).tolist()
-    base = [b + _feasible_scale(base, tilt, 1.0) * d for b, d in zip(base, tilt)]
+    base = [b + feasible_scale(base, tilt, 1.0) * d for b, d in zip(base, tilt)]
     turn = (mixer[:, 2] * yaw).tolist()
-    scale = _feasible_scale(base, turn, 1.0)
+    scale = feasible_scale(base, turn, 1.0)
     return np.clip([b + scale * d for b, d in zip(base, turn)], 0.0, 1.0)  # clip: rounding only
 
 
