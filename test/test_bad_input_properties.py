@@ -16,6 +16,7 @@ Examples are derandomized (the same cases on every run). The number of generated
 from __future__ import annotations
 
 import math
+import os
 from collections import Counter
 
 import numpy as np
@@ -331,10 +332,12 @@ def test_any_stamp_gives_its_exact_nanoseconds_or_is_refused():
 
 # --------------------------------------------------------------------------- 2. the live node
 
-ARRIVAL_ODOM = ("odometry_bad_stamp", "odometry_wrong_frame", "duplicates_ignored", "odometry_non_finite",
-                "odometry_bad_quaternion", "odometry_implausible", "odometry_jump", "withheld_singular_attitude")
-ARRIVAL_CONTROL = ("control_bad_stamp", "control_wrong_frame", "stale_controls_dropped", "control_non_finite",
-                   "control_out_of_range")
+ARRIVAL_ODOM = ("odometry_bad_stamp", "odometry_wrong_frame", "odometry_far_stamp", "duplicates_ignored",
+                "odometry_non_finite", "odometry_bad_quaternion", "odometry_implausible", "odometry_jump",
+                "withheld_singular_attitude")
+FAR_MARGIN = 4_000_000_000  # ns
+ARRIVAL_CONTROL = ("control_bad_stamp", "control_wrong_frame", "control_far_stamp", "stale_controls_dropped",
+                   "control_non_finite", "control_out_of_range")
 TERMINAL_ODOM = ("samples", "duplicates_ignored", "odometry_bad_stamp", "odometry_far_stamp", "odometry_wrong_frame",
                  "odometry_non_finite", "odometry_bad_quaternion", "odometry_implausible", "odometry_jump",
                  "odometry_missing_field", "estimate_non_finite", "estimate_out_of_range", "estimate_refused",
@@ -360,9 +363,12 @@ class StreamRig:
 
     def __init__(self, context, executor, via_dds: bool) -> None:
         self.executor, self.via_dds = executor, via_dds
-        self.node = EstimatorNode(context=context, parameter_overrides=[
+        # A namespace of its own: no other publisher of odom / control on the domain can reach the node under test
+        # (the oracle must see every message the node sees).
+        namespace = f"/bad_input_{os.getpid()}_{'dds' if via_dds else 'direct'}"
+        self.node = EstimatorNode(context=context, namespace=namespace, parameter_overrides=[
             Parameter("control_timeout", value=5.0), Parameter("queue_depth", value=1000)])
-        self.peer = Node("bad_input_stream_peer", context=context)
+        self.peer = Node("bad_input_stream_peer", context=context, namespace=namespace)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.received: list[WrenchStamped] = []
         self.peer.create_subscription(WrenchStamped, self.node.wrench_topic, self.received.append, qos)
@@ -397,6 +403,10 @@ class StreamRig:
             self.clock = 0
         else:
             self.clock = max(0, self.clock + move)
+        if self.newest is not None:
+            # Refused odometry moves the sender's clock but not the stream: keep within FAR_MARGIN of the stream's
+            # newest stamp, below the node's max_stamp_jump (far stamps and their confirmation: test_hardening).
+            self.clock = min(self.clock, self.newest + FAR_MARGIN)
         return divmod(self.clock, 1_000_000_000)
 
     def odometry(self, move, damages) -> None:
