@@ -139,7 +139,8 @@ def test_cli_writes_the_table_the_aggregate_the_figures_and_the_worst_run(tmp_pa
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     worst = batch.worst_run(result)
     flown = json.loads((out / "worst_run" / "metrics.json").read_text())
-    assert flown["agno"]["rmse"]["fx"] == result.rows[worst]["rmse_agno_fx"]  # the worst run, flown again
+    # The worst run flown again with run_closed_loop: the lanes' row to rounding (test_lanes_loop).
+    assert flown["agno"]["rmse"]["fx"] == pytest.approx(result.rows[worst]["rmse_agno_fx"], rel=1e-12)
     printed = capsys.readouterr().out
     assert "| agno | fx [N] | 3 |" in printed and "x real time" in printed
 

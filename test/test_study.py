@@ -235,11 +235,18 @@ def test_shifting_com_interpolates_its_offset():
 
 
 def test_delay_line_delivers_in_order_after_the_latency():
-    line = DelayLine(OdometryLatency(latency=0.03), None, 0.01)
-    assert [line.arrived(k) for k in range(6)] == [[], [], [], [0], [1], [2]]
-    jittery = DelayLine(OdometryLatency(latency=0.0, jitter=0.05), np.random.default_rng(0), 0.01)
+    line = DelayLine(OdometryLatency(latency=0.03), None, 0.01, 6)
+    assert [list(line.arrived(k)) for k in range(6)] == [[], [], [], [0], [1], [2]]
+    assert line.arrival.tolist() == [3, 4, 5, 6, 6, 6]  # 6 = never (after the last step)
+    jittery = DelayLine(OdometryLatency(latency=0.0, jitter=0.05), np.random.default_rng(0), 0.01, 200)
     delivered = [j for k in range(200) for j in jittery.arrived(k)]
     assert delivered == sorted(delivered) and len(delivered) >= 195
+    # The schedule of one draw per step, written out: sample k is due at k dt + U(0, jitter), FIFO.
+    rng, due, expected = np.random.default_rng(0), 0, []
+    for k in range(200):
+        due = max(k * 10_000_000 + round(float(rng.random()) * 0.05e9), due)
+        expected.append(-(-due // 10_000_000))  # the first step at or after it
+    assert jittery.arrival.tolist() == [min(s, 200) for s in expected]
 
 
 # ------------------------------------------------------------------------------------------ refusals
@@ -272,7 +279,7 @@ def test_invalid_studies_are_refused_with_their_reason(config, reason):
     (lambda: RotorErrors(time_constant=-0.01), r"RotorErrors.time_constant must be in \[0, 1\] s"),
     (lambda: OdometryLatency(latency=2.0), r"OdometryLatency.latency must be in \[0, 1\] s"),
     (lambda: OdometryLatency(jitter=math.inf), r"OdometryLatency.jitter must be in \[0, 1\] s"),
-    (lambda: DelayLine(OdometryLatency(jitter=0.01), None, 0.01), r"jitter of 0.01 s needs an rng"),
+    (lambda: DelayLine(OdometryLatency(jitter=0.01), None, 0.01, 10), r"jitter of 0.01 s needs an rng"),
     (lambda: ShiftingCom((0.0, 0.0, 0.0), (2.0, 0.0, 0.0), 1.0), r"ShiftingCom: end must be 3 finite values within"),
     (lambda: ShiftingCom((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), -1.0), r"ShiftingCom: t0 must be finite and >= 0 s"),
     (lambda: ImperfectRotors(CarrierActuators(P), RotorErrors(thrust_scale=(1.0, 1.0, 1.0))),

@@ -26,9 +26,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
+from . import lanes
 from .bounds import Bound, check_fields
 from .contact import DEAD_BAND_BOUNDS, dead_band
 from .control import Reference
@@ -60,15 +62,22 @@ def _pose(name: str, eta) -> list[float]:
     return pose[list(CHANNELS)].tolist()
 
 
-def stopping_speed(distance: float, a_max: float, dt: float) -> float:
+def stopping_speed(distance: float | np.ndarray, a_max: float, dt: float | np.ndarray,
+                   ops: ModuleType = lanes.floats) -> float | np.ndarray:
     """Largest speed (m/s) towards a wall ``distance`` m away that an update of dt s may command and still
     stop before the wall braking at a_max (m/s^2): the root of dt v + v^2 / (2 a_max) = distance (this
-    update moves dt v; braking afterwards takes at most v^2 / (2 a_max))."""
-    if distance <= 0:
-        return 0.0
-    if math.isinf(distance):
-        return math.inf
-    return 2 * distance / (dt + math.sqrt(dt * dt + 2 * distance / a_max))  # cancellation-free form
+    update moves dt v; braking afterwards takes at most v^2 / (2 a_max)). 0 on or beyond the wall, inf at none.
+    Per lane with ops=lanes."""
+    before = (distance > 0) & (distance < math.inf)  # a bool for one run: it takes its branch, lanes both
+    if before is True:
+        room = distance
+    else:
+        other = ops.where(distance <= 0, 0.0, distance)  # on or beyond the wall 0, at none (inf) inf; nan stays nan
+        if before is False:
+            return other
+        room = ops.where(before, distance, 1.0)  # 1.0 keeps the unused root finite
+    root = 2 * room / (dt + ops.sqrt(dt * dt + 2 * room / a_max))  # cancellation-free form
+    return root if before is True else ops.where(before, root, other)
 
 
 @dataclass(frozen=True)
@@ -134,9 +143,9 @@ class AdmittanceFilter:
         at any time t only sets it (dt = 0)."""
         self._t = None
 
-    def healthy(self) -> bool:
-        """Whether the reference state is finite."""
-        return math.isfinite(sum(self._pos) + sum(self._vel) + sum(self._acc))
+    def healthy(self) -> bool | np.ndarray:
+        """Whether the reference state is finite (per lane)."""
+        return lanes.isfinite(sum(self._pos) + sum(self._vel) + sum(self._acc))
 
     def with_config(self, config: AdmittanceConfig) -> AdmittanceFilter:
         """A filter with ``config`` that continues this one's reference (start pose, state, time)."""
@@ -149,50 +158,73 @@ class AdmittanceFilter:
         """True if ``wrench`` is an estimate the reference may follow: 4 finite values, each within wrench_bound."""
         return self._usable(np.asarray(wrench, dtype=float).reshape(-1).tolist())
 
-    def _usable(self, values: list) -> bool:
-        """usable() on the estimate as a list of Python floats (not numpy reductions: this runs every step)."""
-        return len(values) == 4 and all(math.isfinite(v) and abs(v) <= b for v, b in zip(values, self._bound))
+    def _usable(self, values: list) -> bool | np.ndarray:
+        """usable() per lane on the estimate's lane values (Python floats for one run, not numpy reductions: this
+        runs every step). abs(v) <= bound also fails for nan and inf (the bounds are finite)."""
+        if len(values) != 4:
+            return False
+        usable = True
+        for v, bound in zip(values, self._bound):
+            usable = usable & (abs(v) <= bound)
+        return usable
 
-    def update(self, t: float, wrench, desired: Reference | None = None, hold: bool = False) -> Reference:
+    def update(self, t: float | np.ndarray, wrench, desired: Reference | None = None,
+               hold: bool | np.ndarray = False) -> Reference:
         """Advance to time t (s) with the estimate wrench = [f_x, f_y, f_z, m_z] (world, N, N m).
 
         desired: eta_d trajectory (default: hold the start pose). hold: ignore the wrench and brake to rest.
         An unusable wrench (see ``usable``) is a hold. Raises ValueError (state unchanged) if t is not finite
         or not after the previous update, or desired is not finite.
+
+        Lanes (B runs from the start pose, lanes.py): t (B,), wrench (4, B) and hold (a bool or (B,) bools) give a
+        reference of (6, B) arrays; an unusable wrench holds its own lane. Nothing is checked (the caller keeps
+        each lane's times increasing); desired must be None and the dead band off.
         """
-        t = float(t)
-        if not math.isfinite(t) or (self._t is not None and not t > self._t):
-            raise ValueError(f"AdmittanceFilter: time must be finite and increase, got t={t} after {self._t}")
-        wrench = np.asarray(wrench, dtype=float).reshape(-1).tolist()
-        hold = hold or not self._usable(wrench)
+        primed = self._t is not None
+        if type(t) is np.ndarray and t.ndim:
+            if desired is not None or self._dead_band:
+                raise ValueError("AdmittanceFilter: lanes take desired=None and the dead band off only")
+            ops, wrench = lanes, list(np.asarray(wrench, dtype=float))
+            if not primed:  # every lane at rest at the start pose
+                self._pos, self._vel, self._acc = ([np.full(t.shape, v) for v in part]
+                                                   for part in (self._pos, self._vel, self._acc))
+        else:
+            ops, t = lanes.floats, float(t)
+            if not math.isfinite(t) or (primed and not t > self._t):
+                raise ValueError(f"AdmittanceFilter: time must be finite and increase, got t={t} after {self._t}")
+            wrench = np.asarray(wrench, dtype=float).reshape(-1).tolist()
+        hold = ops.where(self._usable(wrench), hold, True)
         if self._dead_band and not hold:
             wrench = dead_band(wrench, self.config.dead_band, self.config.dead_band_softness).tolist()
         d_pos, d_vel, d_acc = self._desired(desired)
-        dt = 0.0 if self._t is None else t - self._t
+        dt = t - self._t if primed else 0.0  # > 0: the times increase
         self._t = t
         pos, vel, accs, start, box = self._pos, self._vel, self._acc, self._start, self._box
         for i, (m, b, k, v_max, a_max) in enumerate(zip(self._m, self._b, self._k, self._v_max, self._a_max)):
             err_v = vel[i] - d_vel[i]
-            if hold:
-                acc = 0.0
-                # Brake at the acceleration limit, landing exactly on rest.
-                target = err_v - math.copysign(min(a_max * dt, abs(err_v)), err_v)
-            else:
-                acc = (wrench[i] - b * err_v - k * (pos[i] - d_pos[i])) / m
-                acc = min(max(acc, -a_max), a_max)
+            # One run takes its branch (hold is a bool); lanes take both and pick per lane.
+            acc = target = 0.0
+            if hold is not True:
+                acc = ops.minimum(ops.maximum((wrench[i] - b * err_v - k * (pos[i] - d_pos[i])) / m, -a_max), a_max)
                 target = err_v + dt * acc
-            if dt > 0:
+            if hold is not False:  # brake at the acceleration limit, landing exactly on rest
+                brake = err_v - ops.copysign(ops.minimum(a_max * dt, abs(err_v)), err_v)
+                acc, target = ops.where(hold, 0.0, acc), ops.where(hold, brake, target)
+            if primed:
                 lo, hi = -v_max, v_max
                 if i < 3:  # towards each wall no faster than the speed that still stops before it
-                    hi = min(hi, stopping_speed(start[i] + box[i] - pos[i], a_max, dt) - d_vel[i])
-                    lo = max(lo, -stopping_speed(pos[i] - start[i] + box[i], a_max, dt) - d_vel[i])
+                    hi = ops.minimum(hi, stopping_speed(start[i] + box[i] - pos[i], a_max, dt, ops) - d_vel[i])
+                    lo = ops.maximum(lo, -stopping_speed(pos[i] - start[i] + box[i], a_max, dt, ops) - d_vel[i])
                 # Semi-implicit Euler: velocity first (the acceleration limit has the last word), then position.
-                new_err_v = min(max(min(max(target, lo), hi), err_v - a_max * dt), err_v + a_max * dt)
+                new_err_v = ops.minimum(ops.maximum(ops.minimum(ops.maximum(target, lo), hi), err_v - a_max * dt),
+                                        err_v + a_max * dt)
                 acc = (new_err_v - err_v) / dt
                 vel[i] = d_vel[i] + new_err_v
-                pos[i] += dt * vel[i]
-                if i < 3 and abs(pos[i] - start[i]) > box[i]:
-                    pos[i] = start[i] + math.copysign(box[i], pos[i] - start[i])
+                pos[i] = pos[i] + dt * vel[i]
+                if i < 3:
+                    outside = abs(pos[i] - start[i]) > box[i]
+                    if outside is not False:  # back on the wall
+                        pos[i] = ops.where(outside, start[i] + ops.copysign(box[i], pos[i] - start[i]), pos[i])
             accs[i] = d_acc[i] + acc
         return self.reference()
 
@@ -208,5 +240,6 @@ class AdmittanceFilter:
     def reference(self) -> Reference:
         """The reference now: eta_r and its two derivatives, zero in phi and theta (world ENU m, rad)."""
         (x, y, z, psi), (vx, vy, vz, r), (ax, ay, az, dr) = self._pos, self._vel, self._acc
-        return Reference(np.array([x, y, z, 0.0, 0.0, psi]), np.array([vx, vy, vz, 0.0, 0.0, r]),
-                         np.array([ax, ay, az, 0.0, 0.0, dr]))
+        stack = lanes.stack if type(x) is np.ndarray else np.array
+        return Reference(stack([x, y, z, 0.0, 0.0, psi]), stack([vx, vy, vz, 0.0, 0.0, r]),
+                         stack([ax, ay, az, 0.0, 0.0, dr]))

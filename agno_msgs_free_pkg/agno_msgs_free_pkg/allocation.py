@@ -8,9 +8,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from itertools import repeat
+from types import ModuleType
 
 import numpy as np
 
+from . import lanes
 from .bounds import Bound
 from .model import VehicleParams
 
@@ -57,16 +59,24 @@ class RotorLimits:
         return self.params.max_thrust_per_uav / 4
 
     def _demanded(self, u_q) -> np.ndarray:
-        """Unclipped rotor forces (8,: UAV 1's F_11..F_14, then UAV 2's) for the per-UAV commands u_q (N)."""
-        return self._to_rotors @ np.reshape(np.asarray(u_q, dtype=float), 8)
+        """Unclipped rotor forces (8,: UAV 1's F_11..F_14, then UAV 2's; (8, B) for u_q (8, B)) for the per-UAV
+        commands u_q (N)."""
+        u_q = np.asarray(u_q, dtype=float)
+        return lanes.matvec(self._to_rotors, u_q if u_q.ndim == 2 and len(u_q) == 8 else np.reshape(u_q, 8))
 
-    def rotor_forces(self, u_q: np.ndarray) -> np.ndarray:
-        """Rotor forces F (2x4, N) for the per-UAV commands, each clipped to its range (per-rotor clipping, as
-        real ESCs do: a saturated command changes the other axes too; see ControlAllocator.allocate_within)."""
+    def _clipped(self, u_q) -> np.ndarray:
+        """Rotor forces (8, or (8, B)), each clipped to its range."""
         forces = self._demanded(u_q)
         np.maximum(forces, 0.0, out=forces)  # in place: np.clip costs several times more on 8 values
         np.minimum(forces, self.max_rotor_thrust, out=forces)
-        return forces.reshape(2, 4)
+        return forces
+
+    def rotor_forces(self, u_q: np.ndarray) -> np.ndarray:
+        """Rotor forces F (2x4, N; 2x4xB for u_q (8, B)) for the per-UAV commands, each clipped to its range
+        (per-rotor clipping, as real ESCs do: a saturated command changes the other axes too; see
+        ControlAllocator.allocate_within)."""
+        forces = self._clipped(u_q)
+        return forces.reshape(2, 4, *forces.shape[1:])
 
     def saturates(self, u_q: np.ndarray, tolerance: float = 1e-9) -> bool:
         """Whether clipping changes u_q: some rotor force outside [0, max] by more than tolerance (N)."""
@@ -74,8 +84,8 @@ class RotorLimits:
         return bool(forces.min() < -tolerance or forces.max() > self.max_rotor_thrust + tolerance)
 
     def produced(self, u_q: np.ndarray) -> np.ndarray:
-        """Per-UAV [T_qj, tau_j] actually produced after rotor saturation (8,)."""
-        return self._from_rotors @ self.rotor_forces(u_q).reshape(8)
+        """Per-UAV [T_qj, tau_j] actually produced after rotor saturation (8,; (8, B) for u_q (8, B))."""
+        return lanes.matvec(self._from_rotors, self._clipped(u_q))
 
     def rotor_speeds(self, u_q: np.ndarray) -> np.ndarray:
         """Rotor angular speeds S_ji = sqrt(F_ji / k_t) (rad/s), 2x4."""
@@ -117,44 +127,48 @@ class ControlAllocator:
         object.__setattr__(self, "_rows", tuple(map(tuple, matrix.tolist())))
 
     def allocate(self, wrench_des: np.ndarray) -> np.ndarray:
-        """u_q (8,) for the desired total [T, tau_x, tau_y, tau_z] (N, N m, body frame)."""
-        return self.matrix @ wrench_des
+        """u_q (8,) for the desired total [T, tau_x, tau_y, tau_z] (N, N m, body frame); (8, B) for B lanes'."""
+        return lanes.matvec(self.matrix, wrench_des)
 
     def allocate_within(self, wrench_des: np.ndarray) -> np.ndarray:
         """Like :meth:`allocate`, but shrinks the demand so that no rotor leaves [0, max_thrust_per_uav / 4]:
         yaw torque gives way first, then roll/pitch torque, thrust last (yaw authority from rotor drag is
-        the weakest). Returns u_q (8,)."""
-        w0, w1, w2, w3 = np.asarray(wrench_des, dtype=float).tolist()
+        the weakest). Returns u_q (8,); (8, B) for B lanes' demands (4, B)."""
+        wrench_des = np.asarray(wrench_des, dtype=float)
+        ops = lanes if wrench_des.ndim == 2 else lanes.floats
+        w0, w1, w2, w3 = ops.rows(wrench_des)
         c0, c1, c2, c3 = self._per_rotor  # rotor forces per unit of each demand channel, 8 each
         hi = self.params.max_thrust_per_uav / 4
         thrust = [a * w0 for a in c0]
         tilt = [a * w1 + b * w2 for a, b in zip(c1, c2)]
         yaw = [a * w3 for a in c3]
-        s_thrust = feasible_scale([0.0] * 8, thrust, hi)
+        s_thrust = feasible_scale([0.0] * 8, thrust, hi, 0.0, ops)
         base = [s_thrust * x for x in thrust]
-        s_tilt = feasible_scale(base, tilt, hi)
+        s_tilt = feasible_scale(base, tilt, hi, 0.0, ops)
         base = [x + s_tilt * y for x, y in zip(base, tilt)]
-        s_yaw = feasible_scale(base, yaw, hi)
+        s_yaw = feasible_scale(base, yaw, hi, 0.0, ops)
         v0, v1, v2, v3 = w0 * s_thrust, w1 * s_tilt, w2 * s_tilt, w3 * s_yaw
         return np.array([a * v0 + b * v1 + c * v2 + d * v3 for a, b, c, d in self._rows])
 
     def total(self, u_q: np.ndarray) -> np.ndarray:
-        """[T, tau] = Gamma u_q (eq. 6)."""
-        return self.gamma @ u_q
+        """[T, tau] = Gamma u_q (eq. 6); (4, B) for B lanes'."""
+        return lanes.matvec(self.gamma, u_q)
 
 
-def feasible_scale(base: list, direction: list, upper, lower=0.0) -> float:
+def feasible_scale(base: list, direction: list, upper, lower=0.0, ops: ModuleType = lanes.floats) -> float | np.ndarray:
     """Largest s in [0, 1] with lower <= base + s direction <= upper elementwise (base assumed feasible); upper
-    and lower: one bound for all, or one per element."""
+    and lower: one bound for all, or one per element. Per lane with ops=lanes (the elements lane values)."""
     uppers = upper if isinstance(upper, list | tuple) else repeat(upper)
     lowers = lower if isinstance(lower, list | tuple) else repeat(lower)
     scale = 1.0
     for x, d, hi, lo in zip(base, direction, uppers, lowers):
-        if d > 0 and x + d > hi:
-            scale = min(scale, (hi - x) / d)
-        elif d < 0 and x + d < lo:
-            scale = min(scale, (lo - x) / d)
-    return max(scale, 0.0)
+        reach = x + d
+        if ops is lanes or not lo <= reach <= hi:  # lanes, or one element that may bind
+            up, down = (d > 0) & (reach > hi), (d < 0) & (reach < lo)
+            binds = up | down
+            limit = (ops.where(up, hi, lo) - x) / ops.where(binds, d, 1.0)  # 1.0: no division by 0 where unused
+            scale = ops.where(binds, ops.minimum(scale, limit), scale)
+    return ops.maximum(scale, 0.0)
 
 
 class CarrierActuators:

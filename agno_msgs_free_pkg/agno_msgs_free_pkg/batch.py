@@ -40,7 +40,7 @@ import numpy as np
 from .estimators import available_estimators
 from .metrics import CHANNELS, rmse
 from .scenarios import read_mapping
-from .simulation import ClosedLoopDiverged, SimulationLog, run_closed_loop
+from .simulation import ClosedLoopDiverged, SimulationLog, run_closed_loop, run_lanes
 from .study import (
     PERTURBATIONS,
     SCENARIO_KINDS,
@@ -55,6 +55,8 @@ from .study import (
 ENGINES = ("local", "dask")
 ESTIMATE_LIMIT = 1e3  # N, N m: beyond it an estimate is a fault (the estimator node never publishes one)
 MAX_RUNS = 1_000_000
+DEFAULT_LANES = 128  # runs per task flown side by side (simulation.run_lanes): test/bench/bench_batch.py
+MAX_LANES = 4096  # a lane holds ~30 kB of ring buffers and state; 4096 lanes ~ 0.15 GB per task
 DEFAULT_ESTIMATORS = ("agno", "agno_tuned", "ekf")
 BASELINE = "ekf"  # win rates are against it
 STATISTICS = ("median", "p90", "p99")
@@ -103,8 +105,13 @@ def _metric_columns(names: Sequence[str]) -> list[str]:
     return [f"truth_rms_{c}" for c in CHANNELS] + [f"rmse_{n}_{c}" for n in names for c in CHANNELS]
 
 
+def _row(parameters: dict, outcome: dict, metrics: dict) -> dict:
+    return {**parameters, **outcome, **metrics}
+
+
 def run_one(study: StudyConfig, estimators: Sequence[str], seed: int, runs: int, run: int) -> tuple[dict, float]:
-    """Run ``run`` of the batch: (its row, wall seconds). Never raises for what happens in the run."""
+    """Run ``run`` of the batch with run_closed_loop: (its row, wall seconds). Never raises for what happens in
+    the run."""
     start = time.perf_counter()
     names = reported(study, estimators)
     row: dict = {"run": run}
@@ -128,7 +135,42 @@ def run_one(study: StudyConfig, estimators: Sequence[str], seed: int, runs: int,
             if not np.all(np.isfinite(estimate)) or np.abs(estimate).max() > ESTIMATE_LIMIT:
                 failures.append(name)
         outcome["estimator_failures"] = ",".join(failures)
-    return {**row, **outcome, **metrics}, time.perf_counter() - start
+    return _row(row, outcome, metrics), time.perf_counter() - start
+
+
+def lanes_apply(study: StudyConfig) -> bool:
+    """Whether the study's runs can fly as lanes (simulation.run_lanes: the paper's carrier)."""
+    return study.vehicle is None
+
+
+def run_chunk(study: StudyConfig, estimators: Sequence[str], seed: int, runs: int,
+              chunk: Sequence[int]) -> list[tuple[int, dict, float]]:
+    """Runs ``chunk`` of the batch side by side (simulation.run_lanes), else one by one (run_one): (run, row, wall
+    seconds) each, the rows those of run_one (to rounding). Never raises for what happens in a run."""
+    if not lanes_apply(study):
+        return [(k, *run_one(study, estimators, seed, runs, k)) for k in chunk]
+    start = time.perf_counter()
+    names = reported(study, estimators)
+    out, flown = {}, []
+    for k in chunk:
+        try:
+            parameters, args = run_arguments(study, estimators, seed, runs, k)
+        except Exception as err:  # noqa: BLE001 - as run_one: a failed row
+            out[k] = {**_failed(k, names, f"{type(err).__name__}: {err}")}
+        else:
+            flown.append((k, parameters.row(), args))
+    outcomes = run_lanes([args for _, _, args in flown]) if flown else []
+    for (k, parameters, _), lane in zip(flown, outcomes):
+        metrics = dict.fromkeys(_metric_columns(names), math.nan)
+        if lane.status == "ok":
+            metrics.update({f"truth_rms_{c}": float(v) for c, v in zip(CHANNELS, lane.truth_rms)})
+            for name in names:
+                metrics.update({f"rmse_{name}_{c}": float(v) for c, v in zip(CHANNELS, lane.rmse[name])})
+        failures = [n for n in names if lane.status == "ok" and not lane.max_abs[n] <= ESTIMATE_LIMIT]
+        outcome = {"status": lane.status, "reason": lane.reason, "estimator_failures": ",".join(failures)}
+        out[k] = _row(parameters, outcome, metrics)
+    wall = (time.perf_counter() - start) / len(chunk)
+    return [(k, out[k], wall) for k in chunk]
 
 
 def _failed(run: int, names: Sequence[str], reason: str) -> dict:
@@ -143,26 +185,29 @@ def _progress_bar(total: int, enabled: bool):
     return tqdm(total=total, unit="run", desc="agno-batch", disable=not enabled, file=sys.stderr, smoothing=0.1)
 
 
-def _collect(k: int, future, done: Callable, fail: Callable) -> None:
+def _collect(chunk: Sequence[int], future, done: Callable, fail: Callable) -> None:
     try:
-        row, wall = future.result()
-    except Exception as err:  # noqa: BLE001 - the worker itself failed (killed, lost): this run is a failed row
-        fail(k, f"worker: {type(err).__name__}: {err}")
+        results = future.result()
+    except Exception as err:  # noqa: BLE001 - the worker itself failed (killed, lost): its runs are failed rows
+        for k in chunk:
+            fail(k, f"worker: {type(err).__name__}: {err}")
     else:
-        done(k, row, wall)
+        for k, row, wall in results:
+            done(k, row, wall)
 
 
-def _local(job: Callable, runs: int, workers: int, done: Callable, fail: Callable) -> None:
+def _local(job: Callable, chunks: list[tuple[int, ...]], workers: int, done: Callable, fail: Callable) -> None:
     if workers == 1:
-        for k in range(runs):
-            done(k, *job(k))
+        for chunk in chunks:
+            for k, row, wall in job(chunk):
+                done(k, row, wall)
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     # spawn, not fork: a forked child would inherit whatever threads the parent has (tqdm's monitor, BLAS).
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(job, k): k for k in range(runs)}
+        futures = {pool.submit(job, chunk): chunk for chunk in chunks}
         for future in as_completed(futures):
             _collect(futures[future], future, done, fail)
 
@@ -181,7 +226,8 @@ def check_loopback(address: str) -> str:
     return address
 
 
-def _dask(job: Callable, runs: int, workers: int, scheduler: str | None, done: Callable, fail: Callable) -> None:
+def _dask(job: Callable, chunks: list[tuple[int, ...]], workers: int, scheduler: str | None, done: Callable,
+          fail: Callable) -> None:
     import logging
 
     from distributed import Client, LocalCluster, as_completed
@@ -193,8 +239,8 @@ def _dask(job: Callable, runs: int, workers: int, scheduler: str | None, done: C
                                dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
     try:
-        futures = client.map(job, range(runs), pure=False)
-        index = {future.key: k for k, future in enumerate(futures)}
+        futures = client.map(job, chunks, pure=False)
+        index = {future.key: chunk for chunk, future in zip(chunks, futures)}
         for future in as_completed(futures):
             _collect(index[future.key], future, done, fail)
     finally:
@@ -204,24 +250,34 @@ def _dask(job: Callable, runs: int, workers: int, scheduler: str | None, done: C
 
 
 class _Job:
-    """run_one of one batch as a picklable one-argument callable (for the process pool and dask)."""
+    """run_chunk of one batch as a picklable one-argument callable (for the process pool and dask)."""
 
     def __init__(self, study: StudyConfig, estimators: Sequence[str], seed: int, runs: int) -> None:
         self.study, self.estimators, self.seed, self.runs = study, tuple(estimators), seed, runs
 
-    def __call__(self, run: int) -> tuple[dict, float]:
-        return run_one(self.study, self.estimators, self.seed, self.runs, run)
+    def __call__(self, chunk: Sequence[int]) -> list[tuple[int, dict, float]]:
+        return run_chunk(self.study, self.estimators, self.seed, self.runs, chunk)
+
+
+def chunks_of(runs: int, workers: int, lanes: int) -> list[tuple[int, ...]]:
+    """Runs 0..runs-1 in consecutive chunks of at most ``lanes``, at least one per worker."""
+    size = max(1, min(lanes, -(-runs // workers)))
+    return [tuple(range(k, min(k + size, runs))) for k in range(0, runs, size)]
 
 
 def run_batch(study: StudyConfig, runs: int, estimators: Sequence[str], seed: int, workers: int = 1,
-              engine: str = "local", scheduler: str | None = None, progress: bool = True) -> BatchResult:
-    """``runs`` runs of ``study`` (module docstring), their rows in run order whatever the engine."""
+              engine: str = "local", scheduler: str | None = None, progress: bool = True,
+              lanes: int = DEFAULT_LANES) -> BatchResult:
+    """``runs`` runs of ``study`` (module docstring), their rows in run order whatever the engine; each task flies
+    up to ``lanes`` runs side by side (run_chunk; 1 = one at a time)."""
     if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= MAX_RUNS:
         raise ValueError(f"run_batch: runs must be an integer in [1, {MAX_RUNS}], got {runs!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"run_batch: seed must be an integer >= 0, got {seed!r}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"run_batch: workers must be an integer >= 1, got {workers!r}")
+    if isinstance(lanes, bool) or not isinstance(lanes, int) or not 1 <= lanes <= MAX_LANES:
+        raise ValueError(f"run_batch: lanes must be an integer in [1, {MAX_LANES}], got {lanes!r}")
     if engine not in ENGINES:
         raise ValueError(f"run_batch: engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     if scheduler is not None and engine != "dask":
@@ -244,10 +300,11 @@ def run_batch(study: StudyConfig, runs: int, estimators: Sequence[str], seed: in
         def fail(k: int, reason: str) -> None:
             done(k, _failed(k, names, reason), math.nan)
 
+        chunks = chunks_of(runs, workers, lanes)
         if engine == "local":
-            _local(job, runs, workers, done, fail)
+            _local(job, chunks, workers, done, fail)
         else:
-            _dask(job, runs, workers, scheduler, done, fail)
+            _dask(job, chunks, workers, scheduler, done, fail)
     return BatchResult(study, estimators, seed, tuple(rows), tuple(seconds), time.perf_counter() - start, engine,
                        workers)
 
@@ -467,6 +524,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-noise", action="store_true", help="no measurement noise")
     parser.add_argument("--workers", type=int, default=1, help="worker processes (1: in this process)")
     parser.add_argument("--engine", choices=ENGINES, default="local")
+    parser.add_argument("--lanes", type=int, default=DEFAULT_LANES, help="runs per task flown side by side "
+                        f"(default {DEFAULT_LANES}; 1: one run at a time)")
     parser.add_argument("--scheduler", default=None, help="dask scheduler address (tcp://127.0.0.1:PORT); "
                         "default: a LocalCluster of --workers processes started here")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
@@ -492,7 +551,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.scheduler is not None:
             check_loopback(args.scheduler)
         result = run_batch(study, runs, estimators, seed, workers=args.workers, engine=args.engine,
-                           scheduler=args.scheduler, progress=not args.no_progress)
+                           scheduler=args.scheduler, progress=not args.no_progress, lanes=args.lanes)
     except ValueError as err:
         parser.error(str(err))
     summary = write_outputs(result, args.out, figures=not args.no_figures)

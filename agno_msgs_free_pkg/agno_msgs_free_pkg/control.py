@@ -25,16 +25,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
+from . import lanes
 from .bounds import Bound, check_fields
 from .model import VehicleParams, body_torque, wrap_angle
 
 
 @dataclass(frozen=True)
 class Reference:
-    """Reference trajectory in eta coordinates: eta (m, rad), eta_dot, eta_ddot, each (6,) in world ENU / ZXY.
+    """Reference trajectory in eta coordinates: eta (m, rad), eta_dot, eta_ddot, each (6,) in world ENU / ZXY, or
+    (6, B) for B lanes (lanes.py).
 
     Only x, y, z and psi are commanded; phi and theta entries are zero (the position loop sets the tilt).
     """
@@ -50,9 +53,9 @@ class Reference:
         return cls(pose, np.zeros(6), np.zeros(6))
 
 
-def sig(x: float, a: float) -> float:
-    """|x|^a sign(x)."""
-    return math.copysign(abs(x) ** a, x)
+def sig(x: float | np.ndarray, a: float, ops: ModuleType = lanes.floats) -> float | np.ndarray:
+    """|x|^a sign(x) of a float, or per lane with ops=lanes."""
+    return ops.copysign(ops.power(abs(x), a), x)
 
 
 _GAIN = "a gain this large turns one sample of sensor noise into a saturated command"
@@ -152,9 +155,9 @@ class FlightController:
     def disturbance(self, value) -> None:
         self._disturbance = np.asarray(value, dtype=float).reshape(3).tolist()
 
-    def healthy(self) -> bool:
-        """Whether the running state (adapted disturbance, tilt command filter, time) is finite."""
-        return math.isfinite(sum(self._disturbance) + sum(self._tilt or ()) + (self._t or 0.0))
+    def healthy(self) -> bool | np.ndarray:
+        """Whether the running state (adapted disturbance, tilt command filter, time) is finite (per lane)."""
+        return lanes.isfinite(sum(self._disturbance) + sum(self._tilt or ()) + (0.0 if self._t is None else self._t))
 
     def with_gains(self, position: PositionGains, attitude: AttitudeGains) -> FlightController:
         """A controller with new gains that continues this one's state (the adapted disturbance, re-clipped to
@@ -167,25 +170,29 @@ class FlightController:
             new._t = self._t
         return new
 
-    def update(self, t: float, eta: np.ndarray, eta_dot: np.ndarray, ref: Reference) -> np.ndarray:
-        """Desired [T (N), tau (N m, body FLU)] at time t (s) for the measured eta, eta_dot and the reference."""
-        t = float(t)  # a numpy time would turn every state update below into slow numpy-scalar arithmetic
-        dt = 0.0 if self._t is None else max(0.0, t - self._t)
+    def update(self, t: float | np.ndarray, eta: np.ndarray, eta_dot: np.ndarray, ref: Reference) -> np.ndarray:
+        """Desired [T (N), tau (N m, body FLU)] (4,) at time t (s) for the measured eta, eta_dot (6,) and the
+        reference; or (4, B) for B lanes: t (B,), eta, eta_dot and the reference's arrays (6, B)."""
+        if type(t) is np.ndarray and t.ndim:
+            ops = lanes
+        else:  # a numpy scalar time would turn every state update below into slow numpy-scalar arithmetic
+            ops, t = lanes.floats, float(t)
+        dt = 0.0 if self._t is None else ops.maximum(0.0, t - self._t)
         self._t = t
-        eta, eta_dot = np.asarray(eta, dtype=float).tolist(), np.asarray(eta_dot, dtype=float).tolist()
-        r_eta, r_dot, r_ddot = ref.eta.tolist(), ref.eta_dot.tolist(), ref.eta_ddot.tolist()
-        force = self._position(dt, eta, eta_dot, r_eta, r_dot, r_ddot)
+        eta, eta_dot = ops.rows(np.asarray(eta, dtype=float)), ops.rows(np.asarray(eta_dot, dtype=float))
+        r_eta, r_dot, r_ddot = ops.rows(ref.eta), ops.rows(ref.eta_dot), ops.rows(ref.eta_ddot)
+        force = self._position(ops, dt, eta, eta_dot, r_eta, r_dot, r_ddot)
         xi, xi_dot = eta[3:], eta_dot[3:]
         phi, theta, psi = xi
-        sf, cf, st, ct, sp, cp = (math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta), math.sin(psi),
-                                  math.cos(psi))
+        sf, cf, st, ct, sp, cp = ops.sin(phi), ops.cos(phi), ops.sin(theta), ops.cos(theta), ops.sin(psi), ops.cos(psi)
         # T = F . (R e3): thrust along the current body z.
         body_z = (cp * st + sp * sf * ct, sp * st - cp * sf * ct, cf * ct)
-        thrust = max(0.0, force[0] * body_z[0] + force[1] * body_z[1] + force[2] * body_z[2])
-        xi_d, xi_d_dot, xi_d_ddot = self._filter(dt, self._tilt_from_force(force, r_eta[5]), r_eta, r_dot, r_ddot)
-        return np.array([thrust, *self._attitude(xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot)])
+        thrust = ops.maximum(0.0, force[0] * body_z[0] + force[1] * body_z[1] + force[2] * body_z[2])
+        tilt_cmd = self._tilt_from_force(force, r_eta[5], ops)
+        xi_d, xi_d_dot, xi_d_ddot = self._filter(ops, dt, tilt_cmd, r_eta, r_dot, r_ddot)
+        return np.array([thrust, *self._attitude(ops, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot)])
 
-    def _position(self, dt: float, eta: list, eta_dot: list, r_eta: list, r_dot: list, r_ddot: list) -> list:
+    def _position(self, ops: ModuleType, dt, eta: list, eta_dot: list, r_eta: list, r_dot: list, r_ddot: list) -> list:
         """World force F (N) of the adaptive backstepping law, tilt-limited; advances d^ by dt (s)."""
         g, m = self.position_gains, self.params.mass
         force, disturbance = [], []
@@ -194,44 +201,46 @@ class FlightController:
             e1 = eta[i] - r_eta[i]
             e2 = e_v + self._c1[i] * e1
             d = self._disturbance[i]
-            d = min(max(d + dt * (g.gamma * (e2 - g.sigma * d)), -g.d_max), g.d_max)
+            d = ops.minimum(ops.maximum(d + dt * (g.gamma * (e2 - g.sigma * d)), -g.d_max), g.d_max)
             disturbance.append(d)
             force.append(m * (r_ddot[i] - self._c1[i] * e_v - e1 - self._c2[i] * e2) - d)
         self._disturbance = disturbance
-        force[2] += m * self.params.g
         # Keep thrust up and tilt bounded: scale the horizontal demand, never the vertical.
-        force[2] = max(force[2], 0.2 * m * self.params.g)
-        horizontal = math.hypot(force[0], force[1])
+        force[2] = ops.maximum(force[2] + m * self.params.g, 0.2 * m * self.params.g)
+        horizontal = ops.hypot(force[0], force[1])
         limit = self._tan_tilt * force[2]
-        if horizontal > limit:
-            scale = limit / horizontal
-            force[0] *= scale
-            force[1] *= scale
+        over = horizontal > limit
+        if over is not False:  # lanes, or one run over the limit
+            scale = ops.where(over, limit / ops.where(over, horizontal, 1.0), 1.0)  # x 1.0 leaves a value as it is
+            force[0], force[1] = force[0] * scale, force[1] * scale
         return force
 
     @staticmethod
-    def _tilt_from_force(force, yaw: float) -> tuple[float, float]:
-        c, s = math.cos(yaw), math.sin(yaw)
+    def _tilt_from_force(force, yaw, ops: ModuleType = lanes.floats) -> tuple:
+        c, s = ops.cos(yaw), ops.sin(yaw)
         bx = c * force[0] + s * force[1]
         by = -s * force[0] + c * force[1]
         bz = force[2]
-        return math.atan2(-by, bz), math.atan2(bx, math.hypot(by, bz))
+        return ops.atan2(-by, bz), ops.atan2(bx, ops.hypot(by, bz))
 
-    def _filter(self, dt: float, tilt_cmd: tuple[float, float], r_eta: list, r_dot: list, r_ddot: list):
+    def _filter(self, ops: ModuleType, dt, tilt_cmd: tuple, r_eta: list, r_dot: list, r_ddot: list):
         """Critically damped 2nd-order command filter on (phi, theta); yaw comes from the reference."""
         wn = self.attitude_gains.filter_bandwidth
         if self._tilt is None:
             self._tilt = [*tilt_cmd, 0.0, 0.0]
         angle, rate = self._tilt[:2], self._tilt[2:]
-        if dt > 0:
-            # Semi-implicit Euler keeps the filter stable for wn dt up to ~1.
-            rate = [r + dt * (wn * wn * (c - a) - 2 * wn * r) for a, r, c in zip(angle, rate, tilt_cmd)]
-            angle = [a + dt * r for a, r in zip(angle, rate)]
-            self._tilt = [*angle, *rate]
+        # Semi-implicit Euler keeps the filter stable for wn dt up to ~1.
+        rate = [r + dt * (wn * wn * (c - a) - 2 * wn * r) for a, r, c in zip(angle, rate, tilt_cmd)]
+        angle = [a + dt * r for a, r in zip(angle, rate)]
+        state, step = [*angle, *rate], dt > 0
+        if step is not True:  # lanes, or one run whose time did not advance: those keep their filter state
+            state = [ops.where(step, new, old) for new, old in zip(state, self._tilt)]
+        self._tilt = state
+        angle, rate = state[:2], state[2:]
         accel = [wn * wn * (c - a) - 2 * wn * r for a, r, c in zip(angle, rate, tilt_cmd)]
         return [*angle, r_eta[5]], [*rate, r_dot[5]], [*accel, r_ddot[5]]
 
-    def _attitude(self, xi: list, xi_dot: list, xi_d: list, xi_d_dot: list, xi_d_ddot: list) -> list:
+    def _attitude(self, ops: ModuleType, xi: list, xi_dot: list, xi_d: list, xi_d_dot: list, xi_d_ddot: list) -> list:
         g = self.attitude_gains
         g1, g2 = g.g1, g.g2
         xi_ddot_cmd = []
@@ -241,10 +250,10 @@ class FlightController:
                 e = wrap_angle(e)
             e_dot = xi_dot[i] - xi_d_dot[i]
             alpha, beta = self._alpha[i], self._beta[i]
-            s = e + alpha * sig(e, g1) + beta * sig(e_dot, g2)
-            equivalent = sig(e_dot, 2 - g2) * (1 + alpha * g1 * abs(e) ** (g1 - 1)) / (beta * g2)
-            cmd = xi_d_ddot[i] - equivalent - self._k1[i] * s - self._k2[i] * sig(s, g.rho)
+            s = e + alpha * sig(e, g1, ops) + beta * sig(e_dot, g2, ops)
+            equivalent = sig(e_dot, 2 - g2, ops) * (1 + alpha * g1 * ops.power(abs(e), g1 - 1)) / (beta * g2)
+            cmd = xi_d_ddot[i] - equivalent - self._k1[i] * s - self._k2[i] * sig(s, g.rho, ops)
             # Stay inside what the rotors can deliver: a saturated NFTSMC loses its reaching property and
             # drags the position loop with it.
-            xi_ddot_cmd.append(min(max(cmd, -self._acc_max[i]), self._acc_max[i]))
-        return body_torque(xi, xi_dot, xi_ddot_cmd, self.params.inertia)
+            xi_ddot_cmd.append(ops.minimum(ops.maximum(cmd, -self._acc_max[i]), self._acc_max[i]))
+        return body_torque(xi, xi_dot, xi_ddot_cmd, self.params.inertia, ops)

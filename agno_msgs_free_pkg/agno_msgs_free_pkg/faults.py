@@ -256,25 +256,23 @@ class OdometryLatency:
 
 
 class DelayLine:
-    """Samples k = 0, 1, ... measured at t_k = k dt through an :class:`OdometryLatency`: ``arrived(k)`` sends sample
-    k and returns the indices of the samples that have arrived by t_k, in order. With an rng it draws one uniform per
-    sample whatever the jitter (runs with another jitter see the same stream); jitter > 0 needs one. Times are integer
-    nanoseconds, so a latency of n dt arrives exactly n steps later."""
+    """Samples k = 0 .. steps-1 measured at t_k = k dt through an :class:`OdometryLatency`: ``arrival[k]`` is the
+    step at which sample k has arrived (the first t_s >= its arrival time; ``steps`` = never), non-decreasing, and
+    ``arrived(k)`` the indices of the samples that arrive at step k, in order. With an rng it draws one uniform per
+    sample whatever the jitter (runs with another jitter see the same stream); jitter > 0 needs one. Times are
+    integer nanoseconds, so a latency of n dt arrives exactly n steps later. The whole schedule is drawn at once
+    (the same stream as one draw per step), so the closed loop and its lanes share it."""
 
-    def __init__(self, config: OdometryLatency, rng: np.random.Generator | None, dt: float) -> None:
+    def __init__(self, config: OdometryLatency, rng: np.random.Generator | None, dt: float, steps: int) -> None:
         if config.jitter > 0 and not isinstance(rng, np.random.Generator):
             raise ValueError(f"DelayLine: a jitter of {config.jitter:g} s needs an rng (numpy.random.Generator)")
-        self.config, self.rng, self.dt = config, rng, dt
-        self._latency, self._jitter = round(config.latency * NS_PER_S), config.jitter * NS_PER_S
-        self._queue: deque[tuple[int, int]] = deque()  # (arrival ns, sample index)
-        self._last_arrival = 0
+        self.config = config
+        now = np.round(np.arange(steps) * dt * NS_PER_S).astype(np.int64)
+        extra = 0 if rng is None else np.round(rng.random(steps) * (config.jitter * NS_PER_S)).astype(np.int64)
+        # FIFO: a sample never arrives before the one measured ahead of it.
+        due = np.maximum.accumulate(now + round(config.latency * NS_PER_S) + extra)
+        self.arrival = np.searchsorted(now, due, side="left")
+        self._bounds = np.searchsorted(self.arrival, np.arange(steps + 1), side="left").tolist()
 
-    def arrived(self, k: int) -> list[int]:
-        now = round(k * self.dt * NS_PER_S)
-        extra = 0 if self.rng is None else round(float(self.rng.random()) * self._jitter)
-        self._last_arrival = max(now + self._latency + extra, self._last_arrival)
-        self._queue.append((self._last_arrival, k))
-        out = []
-        while self._queue and self._queue[0][0] <= now:
-            out.append(self._queue.popleft()[1])
-        return out
+    def arrived(self, k: int) -> range:
+        return range(self._bounds[k], self._bounds[k + 1])

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from . import lanes
+
 CHANNELS = ("fx", "fy", "fz", "mz")
 """f_x, f_y, f_z (world ENU, N) and m_z (torque about world z, N m)."""
 
@@ -13,11 +15,13 @@ CHANNELS = ("fx", "fy", "fz", "mz")
 def world_channels(wrench: np.ndarray, xi: np.ndarray) -> np.ndarray:
     """[f_x, f_y, f_z, m_z] from [f_ex world, M_ex body] at attitude xi: m_z = (R(xi) M_body)_z.
 
-    In Python floats (numpy scalars cost several times more): the closed loop calls it at every step."""
-    f1, f2, f3, m1, m2, m3 = np.asarray(wrench, dtype=float).tolist()
-    phi, theta = float(xi[0]), float(xi[1])
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
+    In Python floats (numpy scalars cost several times more): the closed loop calls it at every step. For B runs
+    (lanes.py): wrench (6, B) and xi (>= 2, B) give (4, B)."""
+    f1, f2, f3, m1, m2, m3 = lanes.rows(np.asarray(wrench, dtype=float))
+    phi, theta = xi[0], xi[1]  # numpy scalars are fine here: math's functions return floats
+    ops = lanes.of(phi)
+    sf, cf = ops.sin(phi), ops.cos(phi)
+    st, ct = ops.sin(theta), ops.cos(theta)
     return np.array([f1, f2, f3, -cf * st * m1 + sf * m2 + cf * ct * m3])
 
 

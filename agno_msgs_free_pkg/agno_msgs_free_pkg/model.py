@@ -19,8 +19,11 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass, field
+from types import ModuleType
 
 import numpy as np
+
+from . import lanes
 
 E3 = np.array([0.0, 0.0, 1.0])
 
@@ -264,20 +267,24 @@ def check_attitude(phi: float) -> None:
 
 
 def body_rates_to_euler_rates(xi: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """xi_dot = Theta^-1 omega_body (closed form; det Theta = cos(phi), singular at phi = +-90 deg)."""
-    sf, cf = math.sin(xi[0]), math.cos(xi[0])
-    st, ct = math.sin(xi[1]), math.cos(xi[1])
+    """xi_dot = Theta^-1 omega_body (closed form; det Theta = cos(phi), singular at phi = +-90 deg). For B runs
+    (lanes.py): xi and omega (3, B) arrays or 3 lane values each -> (3, B)."""
+    phi, theta = xi[0], xi[1]
+    ops = lanes if isinstance(phi, np.ndarray) or isinstance(theta, np.ndarray) else lanes.floats  # once per call
+    sf, cf = ops.sin(phi), ops.cos(phi)
+    st, ct = ops.sin(theta), ops.cos(theta)
     w1, w2, w3 = omega
     psi_dot = (ct * w3 - st * w1) / cf
     return np.array([ct * w1 + st * w3, w2 - sf * psi_dot, psi_dot])
 
 
-def body_torque(xi, xi_dot, xi_ddot, inertia_diag) -> list[float]:
+def body_torque(xi, xi_dot, xi_ddot, inertia_diag, ops: ModuleType = lanes.floats) -> list:
     """Body torque (N m) that produces the Euler acceleration xi_ddot, free of external torque:
-    tau = I (Theta xi_ddot + Thetadot xi_dot) + omega x I omega, i.e. Theta^-T (J xi_ddot + C_r xi_dot)."""
+    tau = I (Theta xi_ddot + Thetadot xi_dot) + omega x I omega, i.e. Theta^-T (J xi_ddot + C_r xi_dot).
+    xi, xi_dot, xi_ddot: 3 floats each, or 3 lane values ((B,) arrays) with ops=lanes; returns 3 of them."""
     a, b, c = inertia_diag
-    sf, cf = math.sin(xi[0]), math.cos(xi[0])
-    st, ct = math.sin(xi[1]), math.cos(xi[1])
+    sf, cf = ops.sin(xi[0]), ops.cos(xi[0])
+    st, ct = ops.sin(xi[1]), ops.cos(xi[1])
     dphi, dtheta, dpsi = xi_dot
     ddphi, ddtheta, ddpsi = xi_ddot
     w1, w2, w3 = ct * dphi - cf * st * dpsi, dtheta + sf * dpsi, st * dphi + cf * ct * dpsi
@@ -325,12 +332,14 @@ def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
 
 
 def euler_from_quaternion(q) -> np.ndarray:
-    """ZXY Euler angles of a unit quaternion (the entries of R that :func:`euler_from_rotation` reads)."""
+    """ZXY Euler angles of a unit quaternion (the entries of R that :func:`euler_from_rotation` reads). For B runs
+    (lanes.py): q a (4, B) array or 4 lane values -> (3, B)."""
     w, x, y, z = q
     r21 = 2 * (y * z + w * x)
-    phi = math.asin(max(-1.0, min(1.0, r21)))
-    theta = math.atan2(-2 * (x * z - w * y), 1 - 2 * (x * x + y * y))
-    psi = math.atan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z))
+    ops = lanes if isinstance(r21, np.ndarray) else lanes.floats  # once per call (r21 has every component)
+    phi = ops.asin(ops.maximum(-1.0, ops.minimum(1.0, r21)))  # not clip: a float NaN still gives pi/2
+    theta = ops.atan2(-2 * (x * z - w * y), 1 - 2 * (x * x + y * y))
+    psi = ops.atan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z))
     return np.array([phi, theta, psi])
 
 

@@ -7,6 +7,9 @@ What the plant may do that the flight stack does not know (model mismatch, each 
 than the model's (pass it as ``params`` with the nominal actuators), a CoM away from the point the actuators' [T, tau]
 refer to, static or sliding (:class:`ShiftingCom`), and rotors whose thrust coefficient is off or whose thrust lags the
 command (:class:`RotorErrors`). ``step`` always reports the nominal [T, tau] of the commands: what the stack believes.
+
+:meth:`RigidBodyPlant.lanes` integrates B such runs side by side with the same code (lanes.py): every scalar of the
+equations is then a (B,) array, one entry per run.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import lanes
 from .allocation import CarrierActuators
 from .bounds import Bound
 from .model import (
@@ -31,7 +35,10 @@ from .model import (
 from .vehicles import RotorAllocator
 
 HumanWrench = Callable[[float], np.ndarray]
-"""t (s) -> [f_world (N), torque_world (N m)]: what the person applies, in the world frame."""
+"""t (s) -> [f_world (N), torque_world (N m)]: what the person applies, in the world frame ((6, B) or 6 lane values
+for a plant of B lanes: the lanes share the clock)."""
+LaneValue = float | np.ndarray
+"""A float, or a (B,) array with one entry per run (lanes.py)."""
 
 
 def no_push(_t: float) -> np.ndarray:
@@ -68,14 +75,27 @@ class ShiftingCom:
                 raise ValueError(f"ShiftingCom: {name} must be finite and >= 0 s, got {value!r}")
             object.__setattr__(self, name, float(value))
 
-    def at(self, t: float) -> tuple[float, float, float]:
+    @classmethod
+    def lanes(cls, offsets) -> ShiftingCom:
+        """B CoM offsets side by side (lanes.py), each a ShiftingCom or 3 values (static: it starts and ends there):
+        one whose fields are lane values, so that ``at(t)`` gives lane k what offsets[k] gives."""
+        each = [c if isinstance(c, ShiftingCom) else cls(fixed := _com("ShiftingCom.lanes", "offset", c), fixed, 0.0)
+                for c in offsets]
+        stacked = object.__new__(cls)  # no __post_init__: its checks are per offset, and each passed them
+        for name in ("start", "end"):
+            object.__setattr__(stacked, name, tuple(np.array(v) for v in zip(*(getattr(c, name) for c in each))))
+        for name in ("t0", "ramp"):
+            object.__setattr__(stacked, name, np.array([getattr(c, name) for c in each]))
+        return stacked
+
+    def at(self, t: float) -> tuple[LaneValue, LaneValue, LaneValue]:
         """The CoM offset (body m) at time t (s)."""
-        if t <= self.t0:
-            return self.start
-        if t >= self.t0 + self.ramp:
-            return self.end
-        a = (t - self.t0) / self.ramp
-        return tuple(lo + a * (hi - lo) for lo, hi in zip(self.start, self.end))
+        t0, ramp = self.t0, self.ramp
+        ops = lanes if isinstance(t0, np.ndarray) else lanes.floats
+        a = (t - t0) / ops.where(ramp > 0, ramp, 1.0)  # used inside a ramp only; a jump's (ramp 0) stays finite
+        inside = [lo + a * (hi - lo) for lo, hi in zip(self.start, self.end)]
+        # Whole 3-vectors per where (lanes: (3, B) arrays): three calls, not seven.
+        return tuple(ops.where(t <= t0, self.start, ops.where(t >= t0 + ramp, self.end, inside)))
 
 
 ROTOR_ERROR_BOUNDS = {
@@ -112,13 +132,17 @@ class ImperfectRotors:
     ``produced(command)``: the nominal [T, tau] (what the stack believes, reported by the plant). ``acting(command,
     dt)``: the [T, tau] the body feels over the next dt s: per rotor, the nominally clipped thrust through the lag
     (exact first-order response to a command held over dt, averaged over it; the first call starts at the command),
-    times its thrust scale in the thrust rows (T, tau_x, tau_y) and unscaled in the drag row (tau_z)."""
+    times its thrust scale in the thrust rows (T, tau_x, tau_y) and unscaled in the drag row (tau_z). :meth:`lanes`:
+    B runs' errors on the carrier's actuators."""
 
     def __init__(self, nominal, errors: RotorErrors) -> None:
         if isinstance(nominal, CarrierActuators):
             limits = nominal.limits
             self._matrix = nominal.allocator.gamma @ np.kron(np.eye(2), limits.mixer)
-            self._forces = lambda command: limits.rotor_forces(command).reshape(8)
+            def forces(command) -> np.ndarray:  # rotor-major: (8,), or (8, B) for B lanes' commands (8, B)
+                f = limits.rotor_forces(command)
+                return f.reshape(8, *f.shape[2:])
+            self._forces = forces
             per_scale, what = 4, "2 (one per quadrotor)"
         elif isinstance(nominal, RotorAllocator):
             rotors = nominal.vehicle.rotors
@@ -134,25 +158,45 @@ class ImperfectRotors:
             raise ValueError(f"RotorErrors.thrust_scale: expected {what} values, got {len(scale)}")
         self.nominal, self.errors = nominal, errors
         self._scale = np.repeat(scale, per_scale)
+        self._tau = errors.time_constant
+        self._lag = self._lagging = self._tau > 0  # lanes: _lag per lane, _lagging whether any lane lags
+        self._ops = lanes.floats
         self._lagged: np.ndarray | None = None  # per-rotor thrust (N, nominal units) at the end of the last step
+
+    @classmethod
+    def lanes(cls, nominal: CarrierActuators, errors) -> ImperfectRotors:
+        """B runs' RotorErrors side by side on the carrier's actuators (lanes.py): ``acting`` then takes commands
+        (8, B) and gives lane k, (4, B), what ImperfectRotors(nominal, errors[k]) gives."""
+        each = [cls(nominal, e) for e in errors]  # each checked against the actuators
+        rotors = each[0]
+        rotors.errors = tuple(errors)
+        rotors._scale = np.stack([r._scale for r in each], axis=-1)
+        tau = np.array([e.time_constant for e in errors])
+        rotors._lag, rotors._lagging, rotors._ops = tau > 0, bool(np.any(tau > 0)), lanes
+        rotors._tau = np.where(tau > 0, tau, 1.0)  # 1 s in the lanes without lag: their unused quotients finite
+        return rotors
 
     def produced(self, command) -> np.ndarray:
         return self.nominal.produced(command)
 
     def acting(self, command, dt: float) -> np.ndarray:
-        target, tau = self._forces(command), self.errors.time_constant
-        if tau > 0 and self._lagged is not None:
-            decay = math.exp(-dt / tau)
-            mean = target + (self._lagged - target) * (tau / dt * -math.expm1(-dt / tau))
+        target = self._forces(command)
+        if self._lagging and self._lagged is not None:
+            # A lane without lag follows its command at once: factors 0, and target + (lagged - target) 0 is target.
+            lag, tau, ops = self._lag, self._tau, self._ops
+            decay = ops.where(lag, ops.exp(-dt / tau), 0.0)
+            mean = target + (self._lagged - target) * ops.where(lag, tau / dt * -ops.expm1(-dt / tau), 0.0)
             self._lagged = target + (self._lagged - target) * decay
         else:
             mean = self._lagged = target
         m = self._matrix
-        return np.concatenate([m[:3] @ (self._scale * mean), m[3:] @ mean])
+        return np.concatenate([lanes.matvec(m[:3], self._scale * mean), lanes.matvec(m[3:], mean)])
 
 
 @dataclass(frozen=True)
 class PlantState:
+    """Each field (n,) for one run, or (n, B) for B lanes (RigidBodyPlant.lanes; from_vector: one run)."""
+
     position: np.ndarray
     velocity: np.ndarray
     quaternion: np.ndarray
@@ -165,23 +209,25 @@ class PlantState:
     def from_vector(cls, x: np.ndarray) -> PlantState:
         return cls(x[0:3].copy(), x[3:6].copy(), x[6:10] / np.linalg.norm(x[6:10]), x[10:13].copy())
 
-    def as_list(self) -> list[float]:
-        """as_vector() as Python floats (the plant's RK4 runs on them)."""
-        return [*self.position.tolist(), *self.velocity.tolist(), *self.quaternion.tolist(), *self.body_rate.tolist()]
+    def as_list(self) -> list[LaneValue]:
+        """as_vector() as 13 lane values: Python floats for one run (the plant's RK4 runs on them)."""
+        rows = (lanes if self.position.ndim > 1 else lanes.floats).rows
+        return [*rows(self.position), *rows(self.velocity), *rows(self.quaternion), *rows(self.body_rate)]
 
     @classmethod
-    def from_list(cls, x: list[float]) -> PlantState:
-        """from_vector() of 13 Python floats (the quaternion normalized)."""
+    def from_list(cls, x: list[LaneValue]) -> PlantState:
+        """from_vector() of 13 lane values (the quaternion normalized)."""
         qw, qx, qy, qz = x[6:10]
-        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        norm = (lanes if isinstance(qw, np.ndarray) else lanes.floats).sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         return cls(np.array(x[0:3]), np.array(x[3:6]), np.array([qw / norm, qx / norm, qy / norm, qz / norm]),
                    np.array(x[10:13]))
 
     def measurement(self) -> tuple[np.ndarray, np.ndarray]:
         """(eta(), eta_dot()) with one quaternion -> Euler conversion."""
-        xi = euler_from_quaternion(self.quaternion.tolist())
+        rows = (lanes if self.position.ndim > 1 else lanes.floats).rows
+        xi = euler_from_quaternion(rows(self.quaternion))
         return (np.concatenate([self.position, xi]),
-                np.concatenate([self.velocity, body_rates_to_euler_rates(xi, self.body_rate.tolist())]))
+                np.concatenate([self.velocity, body_rates_to_euler_rates(xi, rows(self.body_rate))]))
 
     @classmethod
     def at_rest(cls, eta: np.ndarray | None = None) -> PlantState:
@@ -190,16 +236,16 @@ class PlantState:
 
     def eta(self) -> np.ndarray:
         """[x, y, z, phi, theta, psi] (world ENU, ZXY Euler)."""
-        return np.concatenate([self.position, euler_from_quaternion(self.quaternion.tolist())])
+        return np.concatenate([self.position, euler_from_quaternion(lanes.rows(self.quaternion))])
 
     def eta_dot(self) -> np.ndarray:
         """[v_world, Euler rates] (m/s, rad/s)."""
-        xi = euler_from_quaternion(self.quaternion.tolist())
-        return np.concatenate([self.velocity, body_rates_to_euler_rates(xi, self.body_rate.tolist())])
+        xi = euler_from_quaternion(lanes.rows(self.quaternion))
+        return np.concatenate([self.velocity, body_rates_to_euler_rates(xi, lanes.rows(self.body_rate))])
 
 
-def _body_z_and_torque(qw: float, qx: float, qy: float, qz: float, mx: float, my: float,
-                       mz: float) -> tuple[float, ...]:
+def _body_z_and_torque(qw: LaneValue, qx: LaneValue, qy: LaneValue, qz: LaneValue, mx: LaneValue, my: LaneValue,
+                       mz: LaneValue) -> tuple[LaneValue, ...]:
     """(R e3, R^T m) for the unit quaternion q (body -> world) and a world torque m: body z in world and the torque
     in body axes, in scalars (the plant's RK4 calls it 4 times per substep)."""
     zx, zy, zz = 2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)
@@ -207,6 +253,11 @@ def _body_z_and_torque(qw: float, qx: float, qy: float, qz: float, mx: float, my
     r10, r11 = 2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz)
     r20, r21 = 2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx)
     return zx, zy, zz, r00 * mx + r10 * my + r20 * mz, r01 * mx + r11 * my + r21 * mz, zx * mx + zy * my + zz * mz
+
+
+def _rigid_body(params) -> tuple[float, ...]:
+    """(mass, g, Ixx, Iyy, Izz) of a rigid body: the constants of eq. 5."""
+    return (float(params.mass), float(params.g), *(float(i) for i in params.inertia))
 
 
 class RigidBodyPlant:
@@ -233,17 +284,45 @@ class RigidBodyPlant:
         self.rotors = None if rotor_errors is None else ImperfectRotors(self.actuators, rotor_errors)
         if isinstance(self.actuators, CarrierActuators):  # the carrier's rotors and allocator (component view)
             self.limits, self.allocator = self.actuators.limits, self.actuators.allocator
-        self._inertia = np.asarray(params.inertia, dtype=float)
-        self._constants = (float(params.mass), float(params.g), *(float(i) for i in params.inertia))
+        self._erring: np.ndarray | None = None  # lanes: which have rotor errors (None: all or none)
+        self._ops = lanes.floats  # lanes(): lanes (picked once: per call, each type check costs what a float op does)
+        self._constants = _rigid_body(params)
         self.state = state if state is not None else PlantState.at_rest()
         self.time = 0.0
 
+    @classmethod
+    def lanes(cls, bodies, actuators: CarrierActuators, com_offsets, rotor_errors,
+              substeps: int = 2) -> RigidBodyPlant:
+        """B runs side by side (lanes.py), all from rest at the origin: lane k integrates what ``RigidBodyPlant(
+        bodies[k], PlantState.at_rest(), substeps, actuators=actuators, com_offset=com_offsets[k],
+        rotor_errors=rotor_errors[k])`` does (to rounding in the matrix products). The actuators are shared, the
+        carrier's (CarrierActuators); per lane a rigid body, a CoM offset (3 values or a ShiftingCom) and RotorErrors
+        or None. ``step`` then takes u_q (8, B) and returns (4, B), ``human(t)`` gives (6, B) or 6 lane values,
+        ``true_wrench`` is (6, B) and the state's fields (n, B); attachment_wrenches is for one run."""
+        count = len(bodies)
+        if not isinstance(actuators, CarrierActuators):
+            raise ValueError("RigidBodyPlant.lanes: the carrier's actuators (allocation.CarrierActuators) only, got "
+                             f"{type(actuators).__name__}: run other vehicles one at a time")
+        if count == 0 or len(com_offsets) != count or len(rotor_errors) != count:
+            raise ValueError("RigidBodyPlant.lanes: one body, CoM offset and rotor errors (or None) per lane, got "
+                             f"{count}, {len(com_offsets)}, {len(rotor_errors)}")
+        plant = cls(bodies[0], substeps=substeps, actuators=actuators)  # the shared parts; the lanes' below
+        plant.params = tuple(bodies)
+        plant._constants = tuple(np.array(c) for c in zip(*map(_rigid_body, bodies)))
+        plant.com_offset, plant._ops = ShiftingCom.lanes(com_offsets), lanes
+        erring = np.array([e is not None for e in rotor_errors])
+        if erring.any():
+            plant.rotors = ImperfectRotors.lanes(actuators, [e or RotorErrors() for e in rotor_errors])
+            plant._erring = None if erring.all() else erring
+        plant.state = PlantState.from_list([np.full(count, v) for v in PlantState.at_rest().as_list()])
+        return plant
+
     def derivative(self, x: list, u: list, wrench_world) -> list:
-        """d/dt of the flat state [p, v, q, omega] (13 floats) under total u = [T, tau_body] and the world
+        """d/dt of the flat state [p, v, q, omega] (13 lane values) under total u = [T, tau_body] and the world
         wrench [f, torque] (N, N m). Written in scalars: it runs 4 times per RK4 substep."""
         m, g, ia, ib, ic = self._constants
         qw, qx, qy, qz = x[6:10]
-        norm = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        norm = 1.0 / self._ops.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         qw, qx, qy, qz = qw * norm, qx * norm, qy * norm, qz * norm
         p_, q_, r_ = x[10:13]
         fx, fy, fz, mx, my, mz = wrench_world
@@ -264,17 +343,23 @@ class RigidBodyPlant:
         [T, tau] produced after rotor saturation, as the flight stack knows it: what acted on the body unless
         rotor_errors or a CoM offset make the body feel something else."""
         u = self.actuators.produced(u_q)
-        uf = (u if self.rotors is None else self.rotors.acting(u_q, dt)).tolist()
+        uf = u if self.rotors is None else self.rotors.acting(u_q, dt)
+        if self._erring is not None:  # the lanes without rotor errors feel the nominal [T, tau], as in their run
+            uf = np.where(self._erring, uf, u)
+        ops = self._ops
+        uf = ops.rows(uf)
         com = self.com_offset
         cx, cy, _ = com.at(self.time) if isinstance(com, ShiftingCom) else com
-        if cx or cy:  # torque about the true CoM: tau - c x (0, 0, T)
-            uf = [uf[0], uf[1] - cy * uf[0], uf[2] + cx * uf[0], uf[3]]
+        if isinstance(com, ShiftingCom) or cx or cy:  # torque about the true CoM: tau - c x (0, 0, T)
+            moved = (cx != 0) | (cy != 0)  # per lane (lanes: the offsets are a ShiftingCom); a shift may not have begun
+            uf = [uf[0], ops.where(moved, uf[1] - cy * uf[0], uf[1]), ops.where(moved, uf[2] + cx * uf[0], uf[2]),
+                  uf[3]]
         h = dt / self.substeps
         half, sixth = h / 2, h / 6
         x, t = self.state.as_list(), self.time
-        w_next = human(t).tolist()
+        w_next = ops.rows(human(t))
         for _ in range(self.substeps):
-            w0, wh, w_next = w_next, human(t + half).tolist(), human(t + h).tolist()
+            w0, wh, w_next = w_next, ops.rows(human(t + half)), ops.rows(human(t + h))
             k1 = self.derivative(x, uf, w0)
             k2 = self.derivative([a + half * b for a, b in zip(x, k1)], uf, wh)
             k3 = self.derivative([a + half * b for a, b in zip(x, k2)], uf, wh)
@@ -287,8 +372,9 @@ class RigidBodyPlant:
 
     def true_wrench(self, human: HumanWrench) -> np.ndarray:
         """[f_ex world (N), M_ex body (N m)] acting now: the quantities of eq. 5."""
-        fx, fy, fz, mx, my, mz = human(self.time).tolist()
-        return np.array([fx, fy, fz, *_body_z_and_torque(*self.state.quaternion.tolist(), mx, my, mz)[3:]])
+        rows = self._ops.rows
+        fx, fy, fz, mx, my, mz = rows(human(self.time))
+        return lanes.stack([fx, fy, fz, *_body_z_and_torque(*rows(self.state.quaternion), mx, my, mz)[3:]])
 
     def attachment_wrenches(self, u_q: np.ndarray, human: HumanWrench = no_push) -> np.ndarray:
         """Forces f_j (world, N) and torques mu_j (body, N m) each quadrotor exerts on the beam (eq. 3),

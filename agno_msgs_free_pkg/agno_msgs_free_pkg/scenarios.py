@@ -130,9 +130,7 @@ class Scenario:
         if i == 0 or i == len(times):
             fx, fy, fz, mz = rows[0] if i == 0 else rows[-1]
         else:
-            a = (t - times[i - 1]) / (times[i] - times[i - 1])
-            (f0, f1, f2, f3), (g0, g1, g2, g3) = rows[i - 1], rows[i]
-            fx, fy, fz, mz = f0 + a * (g0 - f0), f1 + a * (g1 - f1), f2 + a * (g2 - f2), f3 + a * (g3 - f3)
+            fx, fy, fz, mz = _between(t, times[i - 1], times[i], rows[i - 1], rows[i])
         return np.array([fx, fy, fz, 0.0, 0.0, mz])
 
     def scaled(self, force: float, torque: float, name: str | None = None) -> Scenario:
@@ -150,6 +148,41 @@ class Scenario:
         last = (duration, *(np.interp(duration, table[:, 0], table[:, i]) for i in range(1, 5)))
         return Scenario(f"{self.name}[:{duration:g}s]", tuple(keep) + (tuple(float(v) for v in last),),
                         tuple(p for p in self.phases if p[0] < duration))
+
+
+def _between(t, t0, t1, row0, row1) -> list:
+    """The keyframe rows row0 at t0 and row1 at t1 linearly interpolated at t (floats, or lanes: lanes.py)."""
+    a = (t - t0) / (t1 - t0)
+    return [f + a * (g - f) for f, g in zip(row0, row1)]
+
+
+class PushLanes:
+    """The pushes of B scenarios side by side (lanes.py): ``push(t)`` is the (6, B) array whose column b is
+    ``scenarios[b].wrench(t)``, the same values (the same interpolation, per lane)."""
+
+    def __init__(self, scenarios) -> None:
+        tables = [np.asarray(s.keyframes, dtype=float) for s in scenarios]
+        size = max(len(table) for table in tables)
+        self._count = np.array([len(table) for table in tables])
+        self._times = np.full((len(tables), size), np.inf)  # inf pads: never <= t, as bisect_right counts
+        self._rows = np.zeros((len(tables), size, 4))
+        for b, table in enumerate(tables):
+            self._times[b, :len(table)] = table[:, 0]
+            self._rows[b, :len(table)] = table[:, 1:]
+            self._rows[b, len(table):] = table[-1, 1:]
+        self._lanes = np.arange(len(tables))
+
+    def __call__(self, t: float) -> np.ndarray:
+        i = np.count_nonzero(self._times <= t, axis=1)  # bisect_right per lane
+        inside = (i > 0) & (i < self._count)
+        before, after = np.maximum(i - 1, 0), np.minimum(i, self._count - 1)
+        t0, t1 = self._times[self._lanes, before], self._times[self._lanes, after]
+        row0, row1 = self._rows[self._lanes, before].T, self._rows[self._lanes, after].T
+        # Outside the table the row at its end holds (row0 = row1 there); t1 is moved off t0 only to keep the
+        # unused quotient finite.
+        values = np.where(inside, _between(t, t0, np.where(inside, t1, t0 + 1.0), row0, row1), row0)
+        zero = np.zeros(len(self._lanes))
+        return np.array([values[0], values[1], values[2], zero, zero, values[3]])
 
 
 HUMAN_MARGIN = 1.5
@@ -363,5 +396,11 @@ class MeasurementNoise:
 
     def sample(self, eta: np.ndarray, eta_dot: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Noisy copies of (eta, eta_dot); draws 12 normals from rng."""
-        noise = rng.standard_normal(12) * self._sigmas
-        return eta + noise[:6], eta_dot + noise[6:]
+        return add_noise(eta, eta_dot, rng.standard_normal(12), self._sigmas)
+
+
+def add_noise(eta: np.ndarray, eta_dot: np.ndarray, normals: np.ndarray,
+              sigmas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(eta, eta_dot) plus standard normals (12,) scaled by sigmas (12,), or (6, B), (12, B) for B lanes."""
+    noise = normals * sigmas
+    return eta + noise[:6], eta_dot + noise[6:]

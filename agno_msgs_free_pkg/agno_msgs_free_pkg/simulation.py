@@ -26,6 +26,7 @@ arrived (NaN before the first).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -178,7 +179,7 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
     cost = dict.fromkeys(names, 0.0)
     u = hover_input(assumed)
     links = None if faults is None else EstimatorLinks(faults, fault_rng, bank, u, dt)
-    pipeline = None if latency is None else DelayLine(latency, latency_rng, dt)
+    pipeline = None if latency is None else DelayLine(latency, latency_rng, dt, steps)
     # Before the first odometry arrives (latency only) nothing has an estimate and the controller holds hover.
     newest, stamp = {name: np.zeros(6) for name in names}, np.nan
     ref, u_q = filt.reference(), allocator.allocate_within(hover_input(assumed))
@@ -226,3 +227,181 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
                          us_per_step={name: 1e6 * c / steps for name, c in cost.items()},
                          phases=scenario.phases, **cols, odometry_stamp=stamps,
                          link_stats={} if links is None else {n: node.stats() for n, node in links.nodes.items()})
+
+
+# ------------------------------------------------------------------------------------------------ lanes
+
+LANE_ARGUMENTS = frozenset(("scenario", "estimators", "driver", "params", "noise", "rng", "body", "com_offset",
+                            "rotor_errors", "latency", "latency_rng"))
+NOISE_CHUNK = 256  # steps of normals drawn per lane at a time (the same stream as 12 per step)
+
+
+@dataclass(frozen=True)
+class LaneOutcome:
+    """One run of :func:`run_lanes`: status "ok", "diverged" (ClosedLoopDiverged's reason) or "error" (an estimator
+    refused a sample: the exception's type and message, as run_closed_loop raises it); ``rmse[name]`` and
+    ``truth_rms`` per metrics.CHANNELS (NaN unless ok), ``max_abs[name]``: the largest |world estimate| (inf if one
+    was not finite); with ``record`` the arrays truth_world (steps, 4) and estimates_world[name] (steps, 4)."""
+
+    status: str
+    reason: str
+    truth_rms: np.ndarray
+    rmse: dict[str, np.ndarray]
+    max_abs: dict[str, float]
+    truth_world: np.ndarray | None = None
+    estimates_world: dict[str, np.ndarray] | None = None
+
+
+def _shared(runs: Sequence[dict], key: str, default=None):
+    values = [run.get(key, default) for run in runs]
+    if any(v != values[0] for v in values[1:]):
+        raise ValueError(f"run_lanes: every run must share {key!r}, got {sorted(set(map(repr, values)))}")
+    return values[0]
+
+
+def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -> list[LaneOutcome]:
+    """run_closed_loop for B runs side by side, one lane each (lanes.py): every kernel steps all B runs in one call.
+
+    runs: run_closed_loop's keyword arguments per run, as study.closed_loop_arguments makes them (LANE_ARGUMENTS
+    only; the paper's carrier; all runs share estimators, driver, params, the duration and whether they are noisy).
+    Lane b computes run b's run_closed_loop in the same order of operations, so its numbers agree to rounding
+    (test_lanes_loop); only what a batch row needs is kept (accumulated per step), plus with ``record`` the world
+    channels. Masked steps (lanes.keep_where) let each lane take its own odometry arrivals (latency, jitter)."""
+    from . import lanes
+    from .estimators.base import check_sample, refused_lanes
+    from .scenarios import PushLanes, add_noise
+
+    if not runs:
+        return []
+    for run in runs:
+        if set(run) - LANE_ARGUMENTS:
+            raise ValueError(f"run_lanes: not for {sorted(set(run) - LANE_ARGUMENTS)} (use run_closed_loop)")
+    params = _shared(runs, "params", VehicleParams())
+    if not isinstance(params, VehicleParams):
+        raise ValueError("run_lanes: the paper's carrier (model.VehicleParams) only; fly other vehicles with "
+                         "run_closed_loop")
+    driver, estimators = _shared(runs, "driver", "agno"), _shared(runs, "estimators")
+    names = list(dict.fromkeys([driver, *estimators]))
+    steps = _shared([{"steps": int(round(run["scenario"].duration / dt)) + 1} for run in runs], "steps")
+    noisy = _shared([{"noisy": run.get("noise") is not None} for run in runs], "noisy")
+    count = len(runs)
+    every = np.ones(count, dtype=bool)
+    plant = RigidBodyPlant.lanes([run.get("body") or params for run in runs], CarrierActuators(params),
+                                 [run.get("com_offset", (0.0, 0.0, 0.0)) for run in runs],
+                                 [run.get("rotor_errors") for run in runs], substeps=2)
+    push = PushLanes([run["scenario"] for run in runs])
+    allocator, controller = ControlAllocator(params), FlightController(params)
+    bank = {name: make_estimator(name, params, dt) for name in names}
+    filt = AdmittanceFilter(AdmittanceConfig(), np.zeros(6))
+    consumers = [*bank.values(), filt, controller]
+    if noisy:
+        sigmas = np.stack([run["noise"].sigmas() for run in runs], axis=-1)
+        normals = np.empty((NOISE_CHUNK, 12, count))
+    arrival = np.stack([np.arange(steps) if run.get("latency") is None else
+                        DelayLine(run["latency"], run.get("latency_rng"), dt, steps).arrival for run in runs])
+    # Samples [first[b, k], first[b, k + 1]) arrive at step k in lane b.
+    first = np.stack([np.searchsorted(a, np.arange(steps + 1), side="left") for a in arrival], axis=-1)
+    ring = int((arrival - np.arange(steps)).max()) + 2 if steps else 1  # samples a lane may still have to take
+    buf_eta, buf_eta_dot, buf_u = (np.zeros((ring, width, count)) for width in (6, 6, 4))
+    lane = np.arange(count)
+
+    hover = hover_input(params)
+    u = np.repeat(hover[:, None], count, axis=1)
+    start = filt.reference()
+    shown = {"estimates": {name: np.zeros((6, count)) for name in names},
+             "ref": [np.repeat(a[:, None], count, axis=1) for a in (start.eta, start.eta_dot, start.eta_ddot)],
+             "u_q": np.repeat(allocator.allocate_within(hover)[:, None], count, axis=1)}
+    primed = None
+    last = np.zeros(count, dtype=np.int64)  # the newest sample each lane has taken
+    failed = np.zeros(count, dtype=bool)
+    reasons = [""] * count
+    lost_at = np.full(count, -1)
+    lost_angles = np.zeros((2, count))
+    sq = {name: np.zeros((4, count)) for name in ["truth", *names]}
+    max_abs = {name: np.zeros(count) for name in names}
+    recorded = {name: np.zeros((steps, 4, count)) for name in ["truth", *names]} if record else None
+
+    def take(j: np.ndarray, mask: np.ndarray) -> dict:
+        """Every consumer takes sample j[b] in the lanes of mask (the others keep their state)."""
+        slot = j % ring
+        t_j = j * dt
+        eta_j, eta_dot_j, u_j = (buf[slot, :, lane].T for buf in (buf_eta, buf_eta_dot, buf_u))
+        refused = refused_lanes(t_j, eta_j, eta_dot_j, u_j) & mask & ~failed
+        for b in np.flatnonzero(refused):
+            try:
+                check_sample(None, float(t_j[b]), eta_j[:, b], eta_dot_j[:, b], u_j[:, b])
+            except ValueError as err:
+                reasons[b] = f"{type(err).__name__}: {err}"
+            failed[b] = True
+        partial = not mask.all()
+        before = [lanes.snapshot(c) for c in consumers] if partial else None
+        newest = {name: estimator.update(t_j, eta_j, eta_dot_j, u_j) for name, estimator in bank.items()}
+        ref = filt.update(t_j, world_channels(newest[driver], eta_j[3:]))
+        u_q = allocator.allocate_within(controller.update(t_j, eta_j, eta_dot_j, ref))
+        if partial:
+            for c, state in zip(consumers, before):
+                lanes.keep_where(c, state, mask)
+        return {"estimates": newest, "ref": [ref.eta, ref.eta_dot, ref.eta_ddot], "u_q": u_q}
+
+    def show(outputs: dict, mask: np.ndarray) -> None:
+        for name in names:
+            shown["estimates"][name] = np.where(mask, outputs["estimates"][name], shown["estimates"][name])
+        shown["ref"] = [np.where(mask, new, old) for new, old in zip(outputs["ref"], shown["ref"])]
+        shown["u_q"] = np.where(mask, outputs["u_q"], shown["u_q"])
+
+    with np.errstate(all="ignore"):  # a lane that diverges (or a masked lane's unused step) may overflow
+        for k in range(steps):
+            eta, eta_dot = plant.state.measurement()
+            if noisy:
+                if k % NOISE_CHUNK == 0:
+                    for b, run in enumerate(runs):
+                        normals[:, :, b] = run["rng"].standard_normal((NOISE_CHUNK, 12))
+                eta_m, eta_dot_m = add_noise(eta, eta_dot, normals[k % NOISE_CHUNK], sigmas)
+            else:
+                eta_m, eta_dot_m = eta, eta_dot
+            truth_world = world_channels(plant.true_wrench(push), eta[3:])
+            slot = k % ring
+            buf_eta[slot], buf_eta_dot[slot], buf_u[slot] = eta_m, eta_dot_m, u
+            lost = ~np.all(np.isfinite(eta), axis=0) | np.any(np.abs(eta[3:5]) > MAX_TILT, axis=0)
+            newly = lost & (lost_at < 0)
+            lost_at[newly], lost_angles[:, newly] = k, eta[3:5, newly]
+            if k == 0:  # sample 0 primes every consumer in every lane; a lane shows it when it arrives
+                primed = take(np.zeros(count, dtype=np.int64), every)
+            arrives = arrival[:, 0] == k
+            if arrives.any():
+                show(primed, arrives)
+            begin, end = np.maximum(first[k], 1), first[k + 1]
+            for p in range(int((end - begin).max(initial=0))):
+                mask = end - begin > p
+                j = np.where(mask, begin + p, last)
+                show(take(j, mask), mask)
+                last = j
+            for name in ["truth", *names]:
+                world = truth_world if name == "truth" else world_channels(shown["estimates"][name], eta_m[3:])
+                sq[name] += np.square(world if name == "truth" else world - truth_world)
+                if name != "truth":
+                    max_abs[name] = np.fmax(max_abs[name], np.where(np.isfinite(world), np.abs(world),
+                                                                    np.inf).max(axis=0))
+                if record:
+                    recorded[name][k] = world
+            u = plant.step(shown["u_q"], dt, push)
+    outcomes = []
+    for b in range(count):
+        if failed[b] or lost_at[b] >= 0:
+            if failed[b]:
+                status, reason = "error", reasons[b]
+            else:
+                status = "diverged"
+                reason = (f"closed loop diverged on {runs[b]['scenario'].name!r} (driver {driver!r}): roll, pitch "
+                          f"{float(lost_angles[0, b]):.3g}, {float(lost_angles[1, b]):.3g} rad at t = "
+                          f"{lost_at[b] * dt:.2f} s (limit {MAX_TILT:g} rad)")
+            nan = np.full(4, np.nan)
+            outcomes.append(LaneOutcome(status, reason, nan, dict.fromkeys(names, nan),
+                                        dict.fromkeys(names, math.nan)))
+            continue
+        rms = {name: np.sqrt(sq[name][:, b] / steps) for name in sq}
+        outcomes.append(LaneOutcome(
+            "ok", "", rms.pop("truth"), rms, {name: float(max_abs[name][b]) for name in names},
+            recorded["truth"][:, :, b] if record else None,
+            {name: recorded[name][:, :, b] for name in names} if record else None))
+    return outcomes

@@ -1,24 +1,28 @@
-"""agno-batch speed: one closed-loop run, and whole batches on each engine, side by side in one process.
+"""agno-batch speed: one closed-loop run, runs flown as lanes, and whole batches on each engine, side by side.
 
 * single run: noisy paper70 (70 s), agno, agno_tuned and ekf, driver agno, in this process (one core): x real time.
-* batch: the published robustness study (the package's studies/robustness.yaml: random pushes, every perturbation)
-  cut to --runs runs, on local with 1 worker (in process), local with 2 workers and dask with 2 workers (a LocalCluster
-  on 127.0.0.1 started and closed by run_batch; its start-up is in the wall time): runs x 70 s / wall, the speed-up
-  over 1 worker, and whether the table is bit-identical to the 1-worker one (it must be).
+* lanes: the published robustness study's runs (studies/robustness.yaml: random pushes, every perturbation) cut to
+  --lane-duration s, flown by simulation.run_lanes B at a time in this process (one core), for several B, against the
+  same runs flown one by one with run_closed_loop (batch.run_one): aggregate x real time and the speed-up.
+* batch: the study cut to --runs runs (70 s each), on local with 1 worker (in process), local with 2 workers and
+  dask with 2 workers (a LocalCluster on 127.0.0.1 started and closed by run_batch; its start-up is in the wall
+  time): runs x 70 s / wall, the speed-up over 1 worker, and whether the table is bit-identical to the 1-worker one
+  (it must be).
 
-    .venv/bin/python test/bench/bench_batch.py [--runs 8] [--workers 2]
+    .venv/bin/python test/bench/bench_batch.py [--runs 64] [--workers 2] [--lanes 32]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import time
 
 import numpy as np
-from agno_msgs_free_pkg.batch import load_study, run_batch
+from agno_msgs_free_pkg.batch import load_study, run_arguments, run_batch, run_one
 from agno_msgs_free_pkg.scenarios import MeasurementNoise, get_scenario
-from agno_msgs_free_pkg.simulation import run_closed_loop
+from agno_msgs_free_pkg.simulation import run_closed_loop, run_lanes
 
 ESTIMATORS = ["agno", "agno_tuned", "ekf"]
 
@@ -33,8 +37,12 @@ def same_table(a, b) -> bool:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--runs", type=int, default=8, help="runs per batch (default 8)")
+    parser.add_argument("--runs", type=int, default=64, help="runs per batch (default 64)")
     parser.add_argument("--workers", type=int, default=2, help="workers of the parallel engines (default 2)")
+    parser.add_argument("--lanes", type=int, default=None, help="lanes per task of the batches (default: "
+                        "runs / workers)")
+    parser.add_argument("--lane-duration", type=float, default=5.0, help="run length of the lanes table, s")
+    parser.add_argument("--lane-counts", default="1,16,64,256", help="lane counts B of the lanes table")
     args = parser.parse_args()
     print(f"machine: {os.cpu_count()} cores visible; load average {os.getloadavg()[0]:.2f} at start")
     scenario = get_scenario("paper70")
@@ -45,13 +53,34 @@ def main() -> int:
     print(f"single run: paper70 {scenario.duration:g} s, {'+'.join(ESTIMATORS)}, one core: {wall:.2f} s wall = "
           f"{scenario.duration / wall:.1f}x real time (estimator us/step: {costs})")
     study, _ = load_study("robustness")
+    short = dataclasses.replace(study, duration=args.lane_duration)
+    counts = [int(b) for b in args.lane_counts.split(",")]
+    print(f"lanes: study {study.name} cut to {short.duration:g} s, one core; per-run baseline: run_one on "
+          f"{min(counts[-1], 8)} runs")
+    sample = min(counts[-1], 8)
+    start = time.perf_counter()
+    for k in range(sample):
+        run_one(short, ESTIMATORS, 0, counts[-1], k)
+    one_by_one = (time.perf_counter() - start) / sample
+    print(f"{'B':>6}{'wall s':>10}{'s/run':>9}{'x real time':>13}{'vs run_one':>12}")
+    print(f"{'1*':>6}{one_by_one:>10.2f}{one_by_one:>9.3f}{short.duration / one_by_one:>13.1f}{1.0:>12.2f}"
+          "   (* run_closed_loop, one run at a time)")
+    for count in counts:
+        runs = [run_arguments(short, ESTIMATORS, 0, counts[-1], k)[1] for k in range(count)]
+        start = time.perf_counter()
+        run_lanes(runs)
+        wall = time.perf_counter() - start
+        print(f"{count:>6}{wall:>10.2f}{wall / count:>9.3f}{count * short.duration / wall:>13.1f}"
+              f"{one_by_one * count / wall:>12.2f}")
+    lanes = args.lanes or -(-args.runs // args.workers)
     print(f"batch: study {study.name} ({study.scenario}, {study.duration:g} s, varied {', '.join(study.varied())}), "
-          f"{args.runs} runs, seed 0")
+          f"{args.runs} runs, seed 0, {lanes} lanes per task")
     print(f"{'engine':<8}{'workers':>8}{'wall s':>10}{'x real time':>13}{'s/run':>8}{'speed-up':>10}"
           f"{'failed':>8}  same table as local/1")
     base = None
     for engine, workers in (("local", 1), ("local", args.workers), ("dask", args.workers)):
-        result = run_batch(study, args.runs, ESTIMATORS, 0, workers=workers, engine=engine, progress=False)
+        result = run_batch(study, args.runs, ESTIMATORS, 0, workers=workers, engine=engine, progress=False,
+                           lanes=lanes)
         base = base or result
         failed = sum(row["status"] != "ok" for row in result.rows)
         print(f"{engine:<8}{workers:>8}{result.wall:>10.1f}{result.simulated / result.wall:>13.1f}"

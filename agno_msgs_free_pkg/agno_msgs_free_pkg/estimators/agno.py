@@ -33,9 +33,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import lanes
 from ..bounds import Bound
 from ..model import VehicleParams
-from .base import check_sample
+from .base import check_sample, sample_time
 
 # Ranges of the settings (the node's parameter descriptors use the same). The semi-implicit update is stable for
 # any gain, so the upper bounds only keep products finite; the lower bounds keep the time constants finite.
@@ -83,6 +84,7 @@ class AdaptiveGainObserver:
 
     The update is written out in scalars (J has J12 = 0, Theta^T is solved in closed form) because it
     runs at every sample beside a flight stack; test_agno checks it against the model's matrix functions.
+    The same code steps B runs at once on lanes (see WrenchEstimator, lanes.py).
     """
 
     def __init__(self, params: VehicleParams = VehicleParams(), dt: float = 0.01, config: AgnoConfig = AgnoConfig(),
@@ -96,7 +98,7 @@ class AdaptiveGainObserver:
         self.reset()
 
     def reset(self) -> None:
-        self._t: float | None = None
+        self._t: float | np.ndarray | None = None
         self._estimate = [0.0] * 6
         self._filtered = [0.0] * 6
         self._eta_dot_prev = [0.0] * 6
@@ -116,28 +118,30 @@ class AdaptiveGainObserver:
         return [m * v[0], m * v[1], m * v[2], j11 * v[3] + j13 * v[5], j22 * v[4] + j23 * v[5],
                 j13 * v[3] + j23 * v[4] + j33 * v[5]]
 
-    def update(self, t: float, eta, eta_dot, u) -> np.ndarray:
+    def update(self, t: float | np.ndarray, eta, eta_dot, u) -> np.ndarray:
         dt, eta, rates, u = check_sample(self._t, t, eta, eta_dot, u)
+        first = self._t is None
         cfg, m = self.config, self.params.mass
         a, b, c = self._inertia
         phi, theta, psi = eta[3:]
         r1, r2, r3, dphi, dtheta, dpsi = rates
         thrust, tau1, tau2, tau3 = u
-        sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+        ops = lanes.of(phi)
+        sf, cf, st, ct = ops.sin(phi), ops.cos(phi), ops.sin(theta), ops.cos(theta)
         # J = Theta^T I Theta (eq. 17 with the corrected Theta); J12 = 0.
         j = (a * ct * ct + c * st * st, (c - a) * cf * st * ct, b, b * sf,
              a * cf * cf * st * st + b * sf * sf + c * cf * cf * ct * ct)
         if self._w is None:
-            inertia_norm = max(m, _max_eigenvalue(j))  # |M|_2 = max(m, lambda_max(J))
-            speed = math.sqrt(r1 * r1 + r2 * r2 + r3 * r3 + dphi * dphi + dtheta * dtheta + dpsi * dpsi)
+            inertia_norm = ops.maximum(m, _max_eigenvalue(j, ops))  # |M|_2 = max(m, lambda_max(J))
+            speed = ops.sqrt(r1 * r1 + r2 * r2 + r3 * r3 + dphi * dphi + dtheta * dtheta + dpsi * dpsi)
             kappa = cfg.k0 + cfg.k1 * speed + cfg.k2 * inertia_norm
             self._kappa, self._tau_c = kappa, inertia_norm / kappa
         else:
             kappa = 0.0
             # Envelope time constant: 1/w (first order) or 1/(zeta w) (with integral action).
             self._kappa, self._tau_c = max(self._w), 1.0 / (min(self._w) * (cfg.damping or 1.0))
-        if self._t is not None:
-            sp, cp = math.sin(psi), math.cos(psi)
+        if not first:
+            sp, cp = ops.sin(psi), ops.cos(psi)
             # omega = Theta xi_dot; Thetadot xi_dot; h = I Thetadot xi_dot + omega x I omega - tau (body).
             w1, w2, w3 = ct * dphi - cf * st * dpsi, dtheta + sf * dpsi, st * dphi + cf * ct * dpsi
             d1 = -st * dtheta * dphi + (sf * st * dphi - cf * ct * dtheta) * dpsi
@@ -162,11 +166,12 @@ class AdaptiveGainObserver:
                 step_kappa = kappa
             self._estimate = self._observer_step(dt, step_kappa, j, step, n)
             self._filtered = self._output_filter(dt, self._estimate)
-        self._t, self._kappa_prev, self._j_prev, self._eta_dot_prev = float(t), kappa, j, rates
+        self._t, self._kappa_prev, self._j_prev, self._eta_dot_prev = sample_time(t), kappa, j, rates
         g1, g2, g3 = self._filtered[3:]
         # M_body = Theta^-T M_gen (erratum 7); det Theta = cos(phi).
         g3p = g3 - sf * g2
-        return np.array([*self._filtered[:3], ct * g1 - st * g3p / cf, g2, st * g1 + ct * g3p / cf])
+        out = [*self._filtered[:3], ct * g1 - st * g3p / cf, g2, st * g1 + ct * g3p / cf]
+        return lanes.stack(out) if first else np.array(out)  # first: reset's float zeros beside lanes
 
     def _observer_step(self, dt: float, kappa: float, j: tuple, step: list, n: tuple) -> list:
         """T^_k from step = K_{k-1} (eta_dot_k - eta_dot_{k-1}) (paper) or M_{k-1} (...) (bandwidth) and n_k."""
@@ -206,7 +211,8 @@ class AdaptiveGainObserver:
     def _output_filter(self, dt: float, estimate: list) -> list:
         if self._wf is None:
             return estimate
-        return [f + (-math.expm1(-w * dt) if w > 0 else 1.0) * (x - f)
+        expm1 = lanes.of(dt).expm1
+        return [f + (-expm1(-w * dt) if w > 0 else 1.0) * (x - f)
                 for f, w, x in zip(self._filtered, self._wf, estimate)]
 
     def diagnostics(self) -> dict[str, float]:
@@ -222,17 +228,17 @@ def _solve_inertia(j: tuple, v) -> list:
     return [(v1 - j13 * x3) / j11, (v2 - j23 * x3) / j22, x3]
 
 
-def _max_eigenvalue(j: tuple) -> float:
-    """Largest eigenvalue of the symmetric J (closed form for 3x3 symmetric matrices)."""
+def _max_eigenvalue(j: tuple, ops=lanes) -> float | np.ndarray:
+    """Largest eigenvalue of the symmetric J (closed form for 3x3 symmetric matrices), per lane."""
     j11, j13, j22, j23, j33 = j
     q = (j11 + j22 + j33) / 3
     p1 = j13 * j13 + j23 * j23
     p2 = (j11 - q) ** 2 + (j22 - q) ** 2 + (j33 - q) ** 2 + 2 * p1
-    if p2 <= 1e-30:
-        return q
-    p = math.sqrt(p2 / 6)
+    isotropic = p2 <= 1e-30  # J = q 1, where the closed form would divide by p = 0
+    p = ops.sqrt(p2 / 6) + isotropic  # p = 1 there instead, so the unused closed form stays finite
     b11, b22, b33 = (j11 - q) / p, (j22 - q) / p, (j33 - q) / p
     b13, b23 = j13 / p, j23 / p
     det = b11 * (b22 * b33 - b23 * b23) - b13 * (b13 * b22)
-    r = max(-1.0, min(1.0, det / 2))
-    return q + 2 * p * math.cos(math.acos(r) / 3)
+    r = ops.clip(det / 2, -1.0, 1.0)
+    # x (not isotropic) selects exactly (x 1, or x 0 of a finite value), per lane and cheaper than lanes.where.
+    return q + 2 * p * ops.cos(ops.acos(r) / 3) * (p2 > 1e-30)

@@ -48,6 +48,8 @@ Implementation
     update runs at every sample beside a flight stack, so the nonlinear model, its Jacobian, the state
     step and the output are Python scalars in closed form, and numpy handles only the 18x18 covariance
     (a few calls per step). test_ekf checks them against a dense matrix reference built on model.py.
+    On lanes (B runs, lanes.py) the same scalar code runs on (B,) arrays, x is (18, B) and P a (B, 18, 18)
+    stack; S is then solved by batched LU (np.linalg.solve: LAPACK has no batched Cholesky).
 """
 
 from __future__ import annotations
@@ -58,9 +60,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dposv
 
+from .. import lanes
 from ..bounds import Bound
 from ..model import VehicleParams, wrap_angle
-from .base import check_sample
+from .base import check_sample, sample_time
 
 Variances = float | tuple[float, ...]
 
@@ -118,23 +121,25 @@ def _theta_inv_t(ct: float, st: float, cf: float, tf: float, v1: float, v2: floa
 # in this order.
 _JAC_ROWS = np.repeat(np.arange(6), [3, 3, 3, 8, 8, 8])
 _JAC_COLS = np.array([3, 4, 5] * 3 + [3, 4, 9, 10, 11, 15, 16, 17] * 3)
-# F = df/dx with its constant entries (d eta/dt = eta_dot, d v_dot/d f_ex = 1/m added per params).
+# F = df/dx with its constant entries (d eta/dt = eta_dot); _F_INDEX: the flat indices of its 33 state-dependent
+# entries, then of d v_dot/d f_ex = 1/m (per params).
 _F_TEMPLATE = np.zeros((18, 18))
 _F_TEMPLATE[range(6), range(6, 12)] = 1.0
-_F_INDEX = (_JAC_ROWS + 6) * 18 + _JAC_COLS
+_F_INDEX = np.r_[(_JAC_ROWS + 6) * 18 + _JAC_COLS, [6 * 18 + 12, 7 * 18 + 13, 8 * 18 + 14]]
 _EYE = np.eye(18)
 
 
 def _acceleration_terms(x: list, u: list, params: VehicleParams) -> tuple[list, list]:
-    """Scalar core of :func:`acceleration_jacobian` on lists x (18) and u (4): (eta_dd (6), the 33
+    """Scalar core of :func:`acceleration_jacobian` on lists x (18) and u (4) of lane values: (eta_dd (6), the 33
     state-dependent entries of d(eta_dd)/dx in the _JAC_ROWS/_JAC_COLS order)."""
     m = params.mass
     a, b, c = params.inertia
     _, _, _, phi, theta, psi, _, _, _, r1, r2, r3, f1, f2, f3, n1, n2, n3 = x
     thrust, tau1, tau2, tau3 = u
-    sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    sp, cp = math.sin(psi), math.cos(psi)
+    ops = lanes.of(phi)
+    sf, cf = ops.sin(phi), ops.cos(phi)
+    st, ct = ops.sin(theta), ops.cos(theta)
+    sp, cp = ops.sin(psi), ops.cos(psi)
     tf = sf / cf
 
     # v_dot = (f_ex + T R e3) / m - g e3 and its partials d(R e3)/d(phi, theta, psi) T / m.
@@ -213,8 +218,8 @@ def acceleration_jacobian(x: np.ndarray, u: np.ndarray, params: VehicleParams) -
     return np.array(acc), jac
 
 
-def _taylor(x: list, u: list, dt: float, params: VehicleParams) -> tuple[list, np.ndarray]:
-    """:func:`taylor_step` on lists: (x+ (18), Phi (18, 18))."""
+def _taylor(x: list, u: list, dt, params: VehicleParams) -> tuple[list, np.ndarray]:
+    """:func:`taylor_step` on lists of lane values: (x+ (18), Phi (18, 18), or (B, 18, 18) for lanes)."""
     acc, values = _acceleration_terms(x, u, params)
     r1, r2, r3 = x[9:12]
     a4, a5, a6 = acc[3:]
@@ -228,21 +233,53 @@ def _taylor(x: list, u: list, dt: float, params: VehicleParams) -> tuple[list, n
     x_next = [p + (dt * q + half * w) for p, q, w in zip(x[:6], x[6:12], acc)]
     x_next += [q + (dt * w + half * j) for q, w, j in zip(x[6:12], acc, jerk)]
     x_next += x[12:]
-    f_jac = _F_TEMPLATE.copy()
-    f_jac.put(_F_INDEX, values)
-    f_jac[6, 12] = f_jac[7, 13] = f_jac[8, 14] = 1.0 / params.mass
+    entries = values + [1.0 / params.mass] * 3
+    if lanes.is_lanes(dt):
+        f_jac = np.repeat(_F_TEMPLATE[None], len(dt), axis=0)
+        f_jac.reshape(len(dt), 324)[:, _F_INDEX] = lanes.stack(entries).T
+        half, dt = half[:, None, None], dt[:, None]  # per matrix of the stack, per diagonal entry
+    else:
+        f_jac = _F_TEMPLATE.copy()
+        f_jac.put(_F_INDEX, entries)
     # Phi = 1 + F (dt 1 + dt^2/2 F).
     g = f_jac * half
-    g.ravel()[::19] += dt  # g is a fresh C-contiguous array, so ravel() is a view
+    _diagonal(g)[...] += dt
     phi = f_jac @ g
     phi += _EYE
     return x_next, phi
+
+
+def _diagonal(matrix: np.ndarray) -> np.ndarray:
+    """A writable view of the diagonal of a fresh (C-contiguous) (18, 18) matrix, or (B, 18) of a (B, 18, 18) stack."""
+    return matrix.ravel()[::19] if matrix.ndim == 2 else matrix.reshape(len(matrix), 324)[:, ::19]
 
 
 def taylor_step(x: np.ndarray, u: np.ndarray, dt: float, params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     """(x+, Phi): the second-order Taylor step of the module docstring over dt with u held."""
     x_next, phi = _taylor(x.tolist(), u.tolist(), dt, params)
     return np.array(x_next), phi
+
+
+def _solve_lanes(s: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """np.linalg.solve of each S of a stack. An exactly singular S (a lane gone to garbage) gives nan in its lane
+    only: the batched solve raises for the whole stack then (nan and inf do not stop it)."""
+    try:
+        return np.linalg.solve(s, rhs)
+    except np.linalg.LinAlgError:
+        if len(s) == 1:
+            return np.full(rhs.shape, math.nan)
+        return np.array([_solve_lanes(a[None], b[None])[0] for a, b in zip(s, rhs)])
+
+
+class _Noise:
+    """The diagonal q (18,) of Q = diag(q) dt, R (12, 12) and P0 (18, 18) of an EkfConfig: constants in one object,
+    which lanes.snapshot and keep_where pass over (they merge arrays per lane)."""
+
+    def __init__(self, config: EkfConfig) -> None:
+        self.q = np.array(config.q_eta + config.q_eta_dot + config.q_wrench)
+        r = np.array(config.r_eta + config.r_eta_dot)
+        self.r = np.diag(r)
+        self.p0 = np.diag(np.concatenate([r, config.p0_wrench]))
 
 
 class ExtendedKalmanFilter:
@@ -256,66 +293,71 @@ class ExtendedKalmanFilter:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be finite and > 0 s, got {dt}")
         self.params, self.dt, self.config, self.name = params, dt, config, "ekf"
-        self._q = np.array(config.q_eta + config.q_eta_dot + config.q_wrench)
-        self._r = np.array(config.r_eta + config.r_eta_dot)
-        self._r_matrix = np.diag(self._r)
-        self._p0 = np.diag(np.concatenate([self._r, config.p0_wrench]))
+        self._noise = _Noise(config)
         self.reset()
 
     def reset(self) -> None:
-        self._t: float | None = None
+        self._t: float | np.ndarray | None = None
         self._x = np.zeros(18)
-        self._p = self._p0.copy()
+        self._p = self._noise.p0.copy()
         self._nis = math.nan
 
-    def update(self, t: float, eta, eta_dot, u) -> np.ndarray:
+    def update(self, t: float | np.ndarray, eta, eta_dot, u) -> np.ndarray:
         """One predict-correct step (see WrenchEstimator); returns [f_ex (world, N), M_body (body, N m)]."""
         dt, eta, eta_dot, u = check_sample(self._t, t, eta, eta_dot, u)
         first = self._t is None
-        self._t = float(t)
+        self._t = sample_time(t)
         if first:
-            self._x[:6], self._x[6:12] = eta, eta_dot
-            return np.zeros(6)
-        x, phi = _taylor(self._x.tolist(), u, dt, self.params)
-        p = phi @ self._p @ phi.T
-        p.ravel()[::19] += self._q * dt  # p is a fresh C-contiguous array, so ravel() is a view
+            self._x = lanes.stack(eta + eta_dot + [0.0] * 6)
+            self._p = np.broadcast_to(self._noise.p0, (*np.shape(t), 18, 18)).copy()
+            return np.zeros((6, *np.shape(t)))
+        x, phi = _taylor(lanes.rows(self._x), u, dt, self.params)
+        p = phi @ self._p @ phi.mT
+        _diagonal(p)[...] += np.multiply.outer(dt, self._noise.q)
         x = self._correct(x, p, eta + eta_dot)
         self._x = np.array(x)
         roll, pitch = x[3], x[4]
-        cf = math.cos(roll)
-        m_body = _theta_inv_t(math.cos(pitch), math.sin(pitch), cf, math.sin(roll) / cf, *x[15:])
+        ops = lanes.of(roll)
+        cf = ops.cos(roll)
+        m_body = _theta_inv_t(ops.cos(pitch), ops.sin(pitch), cf, ops.sin(roll) / cf, *x[15:])
         return np.array(x[12:15] + list(m_body))
 
     def _correct(self, x: list, p: np.ndarray, z: list) -> list:
         """Measurement update of the predicted x (18), P with z = [eta, eta_dot]; sets P and nis, returns x."""
-        p_rows = p[:12]  # H P
-        rhs = np.empty((12, 19), order="F")  # LAPACK's layout, so dposv does not copy it
-        rhs[:, :18] = p_rows
+        p_rows = p[..., :12, :]  # H P
         innovation = [zi - xi for zi, xi in zip(z, x)]
         innovation[3:6] = [wrap_angle(a) for a in innovation[3:6]]
-        rhs[:, 18] = innovation
-        s = p_rows[:, :12] + self._r_matrix
-        # One Cholesky solve gives K^T = S^-1 P[:12, :] (S, P symmetric) and S^-1 y.
-        _, sol, info = dposv(s, rhs)
-        if info:  # S not numerically positive definite: fall back to LU
-            sol = np.linalg.solve(s, rhs)
-        gain_t = sol[:, :18]
-        gain = gain_t.T
-        # (S^-1 y)^T rhs = [K y, y^T S^-1 y].
-        *dx, self._nis = (sol[:, 18] @ rhs).tolist()
+        s = p_rows[..., :12] + self._noise.r
+        # One solve gives K^T = S^-1 P[:12, :] (S, P symmetric) and S^-1 y, and (S^-1 y)^T rhs = [K y, y^T S^-1 y].
+        if p.ndim == 2:
+            rhs = np.empty((12, 19), order="F")  # LAPACK's layout, so dposv does not copy it
+            rhs[:, :18] = p_rows
+            rhs[:, 18] = innovation
+            _, sol, info = dposv(s, rhs)  # Cholesky
+            if info:  # S not numerically positive definite: fall back to LU
+                sol = np.linalg.solve(s, rhs)
+            *dx, self._nis = (sol[:, 18] @ rhs).tolist()
+        else:
+            rhs = np.concatenate([p_rows, lanes.stack(innovation).T[:, :, None]], axis=2)
+            sol = _solve_lanes(s, rhs)
+            *dx, self._nis = (sol[:, None, :, 18] @ rhs)[:, 0].T
+        gain_t = sol[..., :18]
+        gain = gain_t.mT
         x = [xi + d for xi, d in zip(x, dx)]
         x[3:6] = [wrap_angle(a) for a in x[3:6]]
         # Joseph form, expanded: (1 - K H) P (1 - K H)^T + K R K^T = P - K H P + (K S - P H^T) K^T for any K.
         p_plus = p - gain @ p_rows
         residual = gain @ s
-        residual -= p[:, :12]
+        residual -= p[..., :12]
         p_plus += residual @ gain_t
-        p_plus += p_plus.T
+        p_plus += p_plus.mT
         p_plus *= 0.5
         self._p = p_plus
         return x
 
     def diagnostics(self) -> dict[str, float]:
         """trace_p_wrench: trace of the wrench covariance (mixed N^2 and (N m)^2); nis: normalized innovation
-        squared of the last update (chi^2 with 12 dof when consistent; nan before the first update)."""
-        return {"trace_p_wrench": float(np.trace(self._p[12:, 12:])), "nis": self._nis}
+        squared of the last update (chi^2 with 12 dof when consistent; nan before the first update). Arrays (B,)
+        on lanes."""
+        trace = np.trace(self._p[..., 12:, 12:], axis1=-2, axis2=-1)
+        return {"trace_p_wrench": trace if trace.ndim else float(trace), "nis": self._nis}

@@ -1,0 +1,201 @@
+"""Lanes: the core's scalar kernels run on one sample or on B independent runs side by side, with one implementation.
+
+The kernels (estimators, controller, admittance, allocation, plant) are written in scalar arithmetic on Python
+floats, because one sample through numpy costs ~1 us per call (a node and ``agno-sim`` step one run at a time).
+The same expressions evaluate B runs at once when every scalar is a numpy array of shape (B,) -- a *lane value*:
+arithmetic operators already work on both; the functions below are the ones that do not (``math`` takes floats
+only, builtin ``min``/``max`` and ``if`` need one truth value). Each dispatches on its arguments' type, so a float
+costs one extra Python call and an array one numpy call for all B runs.
+
+Conventions
+-----------
+* A lane value is a Python float or a float array of shape (B,), one entry per run (lane).
+* A vector is a list of lane values, or an array of shape (n,) (one run) or (n, B) (lanes last, so a constant
+  matrix maps it with ``matrix @ v`` either way, or with :func:`matvec` to each lane's bits); :func:`rows` turns
+  either into its list of n lane values.
+* A stack of matrices is (n, m) for one run or (B, n, m) for B (lanes first: numpy's batched linear algebra).
+* A masked step (some lanes take a sample, others wait): :func:`snapshot` an object's state before and
+  :func:`keep_where` after, which puts back the old state in the lanes that did not step.
+
+numpy's sin, cos, asin, atan2, sqrt, exp, expm1 and ``**`` give the same bits as ``math``'s on this platform
+(checked by test_lanes), so a lane reproduces a scalar run to rounding (hypot and matrix products aside); ``**`` of
+the exponents 0.5, 2 and -1 only through :func:`power` (numpy takes sqrt, a square or a reciprocal for them).
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import sys
+from types import ModuleType
+
+import numpy as np
+
+_ARRAY = np.ndarray
+
+
+def is_lanes(*values) -> bool:
+    """Whether any of the values is a lane array (B runs) rather than a float."""
+    for v in values:
+        if type(v) is _ARRAY:
+            return True
+    return False
+
+
+def _unary(scalar, vector):
+    def function(x):
+        return vector(x) if type(x) is _ARRAY else scalar(x)
+    function.__name__ = scalar.__name__
+    function.__doc__ = f"math.{scalar.__name__} of a float, numpy's {vector.__name__} of lanes."
+    return function
+
+
+sin = _unary(math.sin, np.sin)
+cos = _unary(math.cos, np.cos)
+tan = _unary(math.tan, np.tan)
+sqrt = _unary(math.sqrt, np.sqrt)
+exp = _unary(math.exp, np.exp)
+expm1 = _unary(math.expm1, np.expm1)
+asin = _unary(math.asin, np.arcsin)
+acos = _unary(math.acos, np.arccos)
+
+
+def atan2(y, x):
+    """math.atan2 of floats, numpy's arctan2 of lanes."""
+    return np.arctan2(y, x) if is_lanes(y, x) else math.atan2(y, x)
+
+
+def hypot(x, y):
+    """math.hypot of floats, numpy's hypot of lanes (they may differ in the last bit)."""
+    return np.hypot(x, y) if is_lanes(x, y) else math.hypot(x, y)
+
+
+def copysign(x, y):
+    """|x| with the sign of y."""
+    return np.copysign(x, y) if is_lanes(x, y) else math.copysign(x, y)
+
+
+def minimum(a, b):
+    """min(a, b) per lane. For floats it is builtin min (a NaN in ``a`` is returned, as np.minimum does)."""
+    return np.minimum(a, b) if is_lanes(a, b) else min(a, b)
+
+
+def maximum(a, b):
+    """max(a, b) per lane. For floats it is builtin max (a NaN in ``a`` is returned, as np.maximum does)."""
+    return np.maximum(a, b) if is_lanes(a, b) else max(a, b)
+
+
+def clip(x, lo, hi):
+    """min(max(x, lo), hi) per lane (NaN stays NaN)."""
+    return np.minimum(np.maximum(x, lo), hi) if is_lanes(x, lo, hi) else min(max(x, lo), hi)
+
+
+def where(condition, a, b):
+    """``a if condition else b`` per lane. For lanes both a and b are evaluated: keep them finite where unused
+    (guard a division, do not rely on the branch)."""
+    if type(condition) is _ARRAY or is_lanes(a, b):
+        return np.where(condition, a, b)
+    return a if condition else b
+
+
+def isfinite(x):
+    """math.isfinite per lane."""
+    return np.isfinite(x) if type(x) is _ARRAY else math.isfinite(x)
+
+
+def power(x, a):
+    """x ** a per lane with pow's bits. numpy's ``**`` and np.power of one exponent 0.5, 2 or -1 (a float, or a
+    broadcast view) take sqrt, a square or a reciprocal instead, which differ from pow in the last bit now and then;
+    an exponent per lane goes through pow."""
+    if type(x) is _ARRAY or type(a) is _ARRAY:
+        x, a = np.broadcast_arrays(x, a)
+        return np.power(x, a.copy())
+    return x ** a
+
+
+def matvec(matrix: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """matrix @ v of a vector (n,), or of B lanes' vectors (n, B) with each lane's product the bits of its own
+    vector's: one matrix product over all lanes sums in an order that differs from one vector's and depends on B."""
+    if type(v) is _ARRAY and v.ndim == 2:
+        return np.matmul(matrix, v.T[:, :, None])[..., 0].T
+    return matrix @ v
+
+
+def _clip_floats(x, lo, hi):
+    return min(max(x, lo), hi)
+
+
+def _where_floats(condition, a, b):
+    return a if condition else b
+
+
+# The float side of each function above (and rows of an (n,) array), called directly: a kernel that makes dozens of
+# calls picks ``lanes`` or ``lanes.floats`` once per call, because each function's type check costs about as much as
+# the float operation it dispatches (a controller update with ~40 of them ran 2.2x slower on one sample). A module
+# object: its attributes are found faster than a namespace's.
+floats = ModuleType(f"{__name__}.floats", "This module's functions for Python floats only.")
+vars(floats).update(sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, exp=math.exp, expm1=math.expm1,
+                    asin=math.asin, acos=math.acos, atan2=math.atan2, hypot=math.hypot, copysign=math.copysign,
+                    minimum=min, maximum=max, clip=_clip_floats, where=_where_floats, isfinite=math.isfinite,
+                    power=operator.pow, rows=np.ndarray.tolist)
+
+
+def of(value) -> ModuleType:
+    """The functions for ``value``'s kind: this module for a lane array, :data:`floats` for a float."""
+    return _THIS if type(value) is _ARRAY else floats
+
+
+def rows(v) -> list:
+    """The n lane values of a vector: an (n,) array -> n floats, an (n, B) array -> n (B,) arrays, a list as is."""
+    if type(v) is _ARRAY:
+        return v.tolist() if v.ndim == 1 else list(v)
+    return list(v)
+
+
+def stack(values) -> np.ndarray:
+    """A vector's lane values (floats and (B,) arrays mixed) as one (n,) or (n, B) array."""
+    if not is_lanes(*values):
+        return np.array(values, dtype=float)
+    return np.array(np.broadcast_arrays(*values), dtype=float)
+
+
+def _copy(value):
+    if type(value) is _ARRAY:
+        return value.copy()
+    if type(value) in (list, tuple):
+        return type(value)(_copy(v) for v in value)
+    return value
+
+
+def snapshot(obj) -> dict:
+    """A copy of ``obj``'s state (its attributes; lists, tuples and arrays copied) for :func:`keep_where`."""
+    return {key: _copy(value) for key, value in vars(obj).items()}
+
+
+def _merge(mask: np.ndarray, new, old):
+    if new is old:
+        return new
+    if type(new) is _ARRAY or type(old) is _ARRAY:
+        shape = np.shape(new if type(new) is _ARRAY else old)
+        if len(shape) == 3:  # stacked matrices: lanes first
+            return np.where(mask[:, None, None], new, old)
+        return np.where(mask, new, old)  # a lane value (B,) or a lanes-last vector (n, B)
+    if type(new) in (list, tuple) and type(old) in (list, tuple) and len(new) == len(old):
+        return type(new)(_merge(mask, a, b) for a, b in zip(new, old))
+    if isinstance(new, float | int) and isinstance(old, float | int):
+        return np.where(mask, new, old)
+    if new == old:
+        return new
+    raise TypeError(f"lanes.keep_where: cannot merge {type(new).__name__} with {type(old).__name__} per lane")
+
+
+def keep_where(obj, before: dict, mask: np.ndarray) -> None:
+    """Keep ``obj``'s new state in the lanes where ``mask`` is True and put back ``before`` (a :func:`snapshot`)
+    in the others. Every attribute that changed must be a lane value, a vector, a matrix stack, or a list or
+    tuple of them (a state that was None before must be primed for all lanes first)."""
+    state = vars(obj)
+    for key, old in before.items():
+        state[key] = _merge(mask, state[key], old)
+
+
+_THIS = sys.modules[__name__]
