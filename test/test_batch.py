@@ -187,6 +187,7 @@ def test_malformed_vary_is_refused_naming_the_item(text, reason):
     (["--vary", "mass=0.1", "--study", "x.yaml"], "not allowed with argument"),
     (["--estimators", "agno,kalman"], "estimators must be registered ones"),
     (["--runs", "0"], "runs must be an integer in [1, 1000000], got 0"),
+    (["--lanes", "0"], "lanes must be an integer in [1, 4096], got 0"),
     (["--engine", "dask", "--scheduler", "tcp://10.1.2.3:8786"], "connects to a scheduler on this machine only"),
     (["--scheduler", "tcp://127.0.0.1:8786"], "a scheduler ('tcp://127.0.0.1:8786') needs engine 'dask'"),
     (["--scenario", "paper70", "--duration", "90"], "must be <= 70 s for paper70"),

@@ -2,18 +2,20 @@
 
     agno-batch --runs N --estimators agno,agno_tuned,ekf --vary mass=0.1,inertia=0.2,com=0.02 --out DIR
     agno-batch --study robustness --out DIR [--runs N] [--seed S] ...
-      [--workers W] [--engine local|dask] [--scheduler tcp://127.0.0.1:PORT]
+      [--workers W] [--engine local|dask] [--scheduler tcp://127.0.0.1:PORT] [--lanes B]
       [--scenario paper70|random] [--vehicle NAME] [--duration S] [--driver NAME] [--no-noise]
 
-Run k draws its perturbations (study.draw_run) and flies study.closed_loop_arguments with
-simulation.run_closed_loop; its row holds every drawn value, the RMSE per channel (metrics.CHANNELS) of every
-estimator, the truth's own RMS (what an estimate of zero scores), its status ("ok", "diverged": the loop lost
-control, "error": anything else raised; with the reason) and the estimators whose estimate left 1e3 N / N m or was
-not finite. A failed run is a row, never the end of the batch. Writes DIR/rows.csv, DIR/aggregate.json and
-DIR/aggregate.md (:func:`aggregate`), the figures boxplots.png, rmse_vs_<perturbation>.png and the worst run re-flown
-in DIR/worst_run/ (cli.write_outputs: truth vs estimates), and prints the aggregate table.
+Run k draws its perturbations (study.draw_run) and flies study.closed_loop_arguments: with simulation.run_lanes,
+--lanes runs side by side per task (each lane is run_closed_loop to rounding; a vehicle other than the paper's
+carrier flies one run_closed_loop at a time); its row holds every drawn value, the RMSE per channel
+(metrics.CHANNELS) of every estimator, the truth's own RMS (what an estimate of zero scores), its status ("ok",
+"diverged": the loop lost control, "error": anything else raised; with the reason) and the estimators whose estimate
+left 1e3 N / N m or was not finite. A failed run is a row, never the end of the batch. Writes DIR/rows.csv,
+DIR/aggregate.json and DIR/aggregate.md (:func:`aggregate`), the figures boxplots.png, rmse_vs_<perturbation>.png and
+the worst run re-flown in DIR/worst_run/ (cli.write_outputs: truth vs estimates), and prints the aggregate table.
 
-Engines (the table is the same for every engine and worker count: run k's streams depend on the seed and k only):
+Engines (the table is the same for every engine, worker count and --lanes: run k's streams depend on the seed and k
+only, and a lane's arithmetic on its own lane only):
 local = concurrent.futures.ProcessPoolExecutor with W spawned workers (W = 1: in this process); dask = a
 distributed.LocalCluster of W single-threaded worker processes on 127.0.0.1 without a dashboard, started and closed
 here, or the scheduler at --scheduler (a loopback address only: tunnel a remote one, e.g. ssh -L).
@@ -23,7 +25,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+import ctypes
 import dataclasses
+import functools
 import ipaddress
 import json
 import math
@@ -55,8 +59,10 @@ from .study import (
 ENGINES = ("local", "dask")
 ESTIMATE_LIMIT = 1e3  # N, N m: beyond it an estimate is a fault (the estimator node never publishes one)
 MAX_RUNS = 1_000_000
-DEFAULT_LANES = 128  # runs per task flown side by side (simulation.run_lanes): test/bench/bench_batch.py
-MAX_LANES = 4096  # a lane holds ~30 kB of ring buffers and state; 4096 lanes ~ 0.15 GB per task
+# Runs per task flown side by side (simulation.run_lanes): more lanes amortize each numpy call better, fewer update
+# the progress bar more often (test/bench/bench_batch.py: ~100 us per lane-step at 256 lanes, ~60 us at 1024).
+DEFAULT_LANES = 256
+MAX_LANES = 4096  # ~50 kB per lane (noise draws, ring buffers, state, temporaries): 4096 lanes ~ 0.2 GB per task
 DEFAULT_ESTIMATORS = ("agno", "agno_tuned", "ekf")
 BASELINE = "ekf"  # win rates are against it
 STATISTICS = ("median", "p90", "p99")
@@ -138,6 +144,22 @@ def run_one(study: StudyConfig, estimators: Sequence[str], seed: int, runs: int,
     return _row(row, outcome, metrics), time.perf_counter() - start
 
 
+@functools.cache
+def keep_freed_memory() -> bool:
+    """Let glibc keep freed memory for reuse in this process (True if it took the setting). Lanes allocate temporaries
+    of ~1-3 MB per numpy operation (B 18x18 covariances); by default glibc maps and unmaps each (its threshold only
+    grows with what it has freed), so a batch worker's first minutes went to page faults: a first 512-lane run took
+    13 s, the same run again 8 s (test/bench/bench_batch.py). 256 MB: at most what a worker holds anyway."""
+    try:
+        libc = ctypes.CDLL(None)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # not glibc (macOS, musl): its allocator, its policy
+        return False
+    m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3
+    return all(mallopt(option, value) == 1 for option, value in
+               ((m_mmap_threshold, 256 << 20), (m_trim_threshold, 512 << 20), (m_top_pad, 64 << 20)))
+
+
 def lanes_apply(study: StudyConfig) -> bool:
     """Whether the study's runs can fly as lanes (simulation.run_lanes: the paper's carrier)."""
     return study.vehicle is None
@@ -149,6 +171,7 @@ def run_chunk(study: StudyConfig, estimators: Sequence[str], seed: int, runs: in
     seconds) each, the rows those of run_one (to rounding). Never raises for what happens in a run."""
     if not lanes_apply(study):
         return [(k, *run_one(study, estimators, seed, runs, k)) for k in chunk]
+    keep_freed_memory()
     start = time.perf_counter()
     names = reported(study, estimators)
     out, flown = {}, []

@@ -20,7 +20,7 @@ import os
 import time
 
 import numpy as np
-from agno_msgs_free_pkg.batch import load_study, run_arguments, run_batch, run_one
+from agno_msgs_free_pkg.batch import keep_freed_memory, load_study, run_arguments, run_batch, run_one
 from agno_msgs_free_pkg.scenarios import MeasurementNoise, get_scenario
 from agno_msgs_free_pkg.simulation import run_closed_loop, run_lanes
 
@@ -44,7 +44,8 @@ def main() -> int:
     parser.add_argument("--lane-duration", type=float, default=5.0, help="run length of the lanes table, s")
     parser.add_argument("--lane-counts", default="1,16,64,256", help="lane counts B of the lanes table")
     args = parser.parse_args()
-    print(f"machine: {os.cpu_count()} cores visible; load average {os.getloadavg()[0]:.2f} at start")
+    print(f"machine: {os.cpu_count()} cores visible; load average {os.getloadavg()[0]:.2f} at start; "
+          f"glibc keeps freed memory: {keep_freed_memory()}")
     scenario = get_scenario("paper70")
     start = time.perf_counter()
     log = run_closed_loop(scenario, ESTIMATORS, noise=MeasurementNoise(), rng=np.random.default_rng(0))
