@@ -33,15 +33,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import lanes
 from .admittance import AdmittanceConfig, AdmittanceFilter
 from .allocation import CarrierActuators, ControlAllocator
 from .control import FlightController
 from .estimators import make_estimator
+from .estimators.base import check_sample, refused_lanes
 from .faults import DelayLine, EstimatorLinks, FaultConfig, OdometryLatency
 from .metrics import world_channels
 from .model import VehicleParams, hover_input
 from .plant import PlantState, RigidBodyPlant, RotorErrors
-from .scenarios import MeasurementNoise, Scenario
+from .scenarios import MeasurementNoise, PushLanes, Scenario, add_noise
 from .vehicles import RigidBodyParams, RotorAllocator, Vehicle, scaled_controller_gains
 
 MAX_TILT = 1.2  # rad (69 deg): a roll or pitch beyond it is a loop that has lost control
@@ -267,10 +269,6 @@ def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -
     Lane b computes run b's run_closed_loop in the same order of operations, so its numbers agree to rounding
     (test_lanes_loop); only what a batch row needs is kept (accumulated per step), plus with ``record`` the world
     channels. Masked steps (lanes.keep_where) let each lane take its own odometry arrivals (latency, jitter)."""
-    from . import lanes
-    from .estimators.base import check_sample, refused_lanes
-    from .scenarios import PushLanes, add_noise
-
     if not runs:
         return []
     for run in runs:
