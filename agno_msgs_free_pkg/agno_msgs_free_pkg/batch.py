@@ -179,7 +179,7 @@ def run_chunk(study: StudyConfig, estimators: Sequence[str], seed: int, runs: in
         try:
             parameters, args = run_arguments(study, estimators, seed, runs, k)
         except Exception as err:  # noqa: BLE001 - as run_one: a failed row
-            out[k] = {**_failed(k, names, f"{type(err).__name__}: {err}")}
+            out[k] = _failed(k, names, f"{type(err).__name__}: {err}")
         else:
             flown.append((k, parameters.row(), args))
     outcomes = run_lanes([args for _, _, args in flown]) if flown else []

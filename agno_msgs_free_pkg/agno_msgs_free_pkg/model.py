@@ -258,9 +258,14 @@ class SingularAttitudeError(ValueError):
     """The attitude is too close to the ZXY singularity for Euler rates (|cos(phi)| < SINGULAR_COS_PHI)."""
 
 
+def outside_singular_band(cos_phi):
+    """|cos(phi)| >= SINGULAR_COS_PHI, for a float or per lane (a nan fails it): where Euler rates are computed."""
+    return abs(cos_phi) >= SINGULAR_COS_PHI
+
+
 def check_attitude(phi: float) -> None:
     """Raise SingularAttitudeError if the roll phi (rad) is within the singular band |cos(phi)| < SINGULAR_COS_PHI."""
-    if not abs(math.cos(phi)) >= SINGULAR_COS_PHI:  # also refuses a nan phi
+    if not outside_singular_band(math.cos(phi)):
         raise SingularAttitudeError(f"roll {math.degrees(phi):.2f} deg is within "
                                     f"{math.degrees(math.acos(SINGULAR_COS_PHI)):.2f}..90 deg of the ZXY "
                                     "singularity (det Theta = cos phi): no Euler rates there")

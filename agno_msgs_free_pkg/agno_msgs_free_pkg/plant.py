@@ -91,7 +91,7 @@ class ShiftingCom:
     def at(self, t: float) -> tuple[LaneValue, LaneValue, LaneValue]:
         """The CoM offset (body m) at time t (s)."""
         t0, ramp = self.t0, self.ramp
-        ops = lanes if isinstance(t0, np.ndarray) else lanes.floats
+        ops = lanes.of(t0)
         a = (t - t0) / ops.where(ramp > 0, ramp, 1.0)  # used inside a ramp only; a jump's (ramp 0) stays finite
         inside = [lo + a * (hi - lo) for lo, hi in zip(self.start, self.end)]
         # Whole 3-vectors per where (lanes: (3, B) arrays): three calls, not seven.
@@ -218,7 +218,7 @@ class PlantState:
     def from_list(cls, x: list[LaneValue]) -> PlantState:
         """from_vector() of 13 lane values (the quaternion normalized)."""
         qw, qx, qy, qz = x[6:10]
-        norm = (lanes if isinstance(qw, np.ndarray) else lanes.floats).sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        norm = lanes.of(qw).sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         return cls(np.array(x[0:3]), np.array(x[3:6]), np.array([qw / norm, qx / norm, qy / norm, qz / norm]),
                    np.array(x[10:13]))
 

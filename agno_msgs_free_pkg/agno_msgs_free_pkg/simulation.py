@@ -299,7 +299,7 @@ def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -
                         DelayLine(run["latency"], run.get("latency_rng"), dt, steps).arrival for run in runs])
     # Samples [first[b, k], first[b, k + 1]) arrive at step k in lane b.
     first = np.stack([np.searchsorted(a, np.arange(steps + 1), side="left") for a in arrival], axis=-1)
-    ring = int((arrival - np.arange(steps)).max()) + 2 if steps else 1  # samples a lane may still have to take
+    ring = int((arrival - np.arange(steps)).max()) + 2  # samples a lane may still have to take
     buf_eta, buf_eta_dot, buf_u = (np.zeros((ring, width, count)) for width in (6, 6, 4))
     lane = np.arange(count)
 

@@ -8,7 +8,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from .. import lanes
-from ..model import SINGULAR_COS_PHI, check_attitude
+from ..model import check_attitude, outside_singular_band
 
 
 @runtime_checkable
@@ -41,13 +41,9 @@ class WrenchEstimator(Protocol):
 
 # The one rule for a sample, shared by check_sample (floats) and refused_lanes (lanes): every value finite, tested as
 # their sum (finite only if every term is: nan and inf propagate; cheaper than an isfinite per value), and the roll
-# outside model.check_attitude's singular band.
+# outside model.check_attitude's singular band (model.outside_singular_band).
 def _total(t, eta: list, eta_dot: list, u: list) -> float | np.ndarray:
     return t + sum(eta) + sum(eta_dot) + sum(u)
-
-
-def _outside_band(cos_phi: float | np.ndarray) -> bool | np.ndarray:
-    return abs(cos_phi) >= SINGULAR_COS_PHI  # a nan fails it
 
 
 def refused_lanes(t, eta, eta_dot, u) -> np.ndarray:
@@ -55,7 +51,8 @@ def refused_lanes(t, eta, eta_dot, u) -> np.ndarray:
     (non-finite values, or a roll within the singular band). The estimators compute garbage in those lanes."""
     eta, eta_dot, u = (lanes.rows(np.asarray(v, dtype=float)) for v in (eta, eta_dot, u))
     with np.errstate(invalid="ignore"):  # cos(inf) is nan, refused either way
-        return ~(np.isfinite(_total(np.asarray(t, dtype=float), eta, eta_dot, u)) & _outside_band(np.cos(eta[3])))
+        finite = np.isfinite(_total(np.asarray(t, dtype=float), eta, eta_dot, u))
+        return ~(finite & outside_singular_band(np.cos(eta[3])))
 
 
 def sample_time(t) -> float | np.ndarray:
@@ -84,8 +81,7 @@ def check_sample(t_prev: float | np.ndarray | None, t: float | np.ndarray, eta, 
     eta, eta_dot, u = eta.tolist(), eta_dot.tolist(), u.tolist()
     if not math.isfinite(_total(float(t), eta, eta_dot, u)):
         raise ValueError("non-finite input sample")
-    if not _outside_band(math.cos(eta[3])):
-        check_attitude(eta[3])  # raises SingularAttitudeError with the reason
+    check_attitude(eta[3])
     if t_prev is None:
         return 0.0, eta, eta_dot, u
     dt = float(t) - t_prev
