@@ -23,7 +23,7 @@ setup(
     # Vehicle presets and studies (vehicles.load_vehicle, batch.load_study read them with importlib.resources).
     package_data={package_name: ["vehicle_presets/*.yaml", "studies/*.yaml"]},
     data_files=data_files,
-    install_requires=["numpy", "scipy", "matplotlib", "pyyaml"],
+    install_requires=["numpy", "scipy", "matplotlib", "pyyaml", "numba"],
     zip_safe=True,
     maintainer="agno maintainers",
     maintainer_email="agno@example.com",

@@ -15,7 +15,6 @@ import pytest
 from agno_msgs_free_pkg.estimators import make_estimator
 from agno_msgs_free_pkg.estimators.agno import _max_eigenvalue
 from agno_msgs_free_pkg.estimators.base import check_sample, refused_lanes
-from agno_msgs_free_pkg.estimators.ekf import _solve_lanes
 from agno_msgs_free_pkg.metrics import world_channels
 from agno_msgs_free_pkg.model import SINGULAR_COS_PHI, SingularAttitudeError, VehicleParams, wrap_angle
 
@@ -24,8 +23,8 @@ from agno_msgs_free_pkg import lanes
 P = VehicleParams()
 B, STEPS = 4, 300
 ESTIMATORS = [("agno", {}), ("agno_literal", {}), ("agno_tuned", {}), ("ekf", {}), ("agno", {"semi_implicit": False})]
-# AGNO is elementwise arithmetic in the scalar order: exact. The EKF: matrix products and solves, to rounding.
-TOLERANCE = {"ekf": 1e-12}
+# Exact: AGNO is elementwise arithmetic in the scalar order, and the EKF's covariance kernel runs the same loops per
+# lane whatever B is.
 
 
 def trajectories(seed: int = 7) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -74,7 +73,7 @@ def test_lanes_reproduce_one_scalar_estimator_per_run(name, options):
                              for k, est in enumerate(single)]).T
         worst = max(worst, np.abs(out - expected).max())
     assert np.abs(expected).max() > 0.5  # the estimates are not all near zero
-    assert worst <= TOLERANCE.get(name, 0.0), worst
+    assert worst == 0.0, worst
     diagnostics = batch.diagnostics()
     for key, value in diagnostics.items():
         scalar = [est.diagnostics()[key] for est in single]
@@ -110,7 +109,7 @@ def test_a_masked_step_leaves_the_waiting_lanes_as_if_they_never_saw_the_sample(
                 expected = est.update(t[k, step], eta[k, step], eta_dot[k, step], u[k, step])
                 worst = max(worst, np.abs(out[:, k] - expected).max())
     assert stepping.all()
-    assert worst <= TOLERANCE.get(name, 0.0), worst
+    assert worst == 0.0, worst
 
 
 def test_refused_lanes_is_check_samples_verdict_lane_by_lane():
@@ -187,19 +186,6 @@ def test_world_channels_on_lanes_is_the_scalar_per_lane():
     np.testing.assert_array_equal(out, np.array([world_channels(wrench[:, k], xi[:, k]) for k in range(B)]).T)
     # A level body: m_z is the body's z torque.
     np.testing.assert_array_equal(world_channels(wrench, np.zeros((2, B)))[3], wrench[5])
-
-
-def test_an_exactly_singular_innovation_covariance_spoils_its_lane_only():
-    rng = np.random.default_rng(2)
-    s = np.array([np.eye(12) + 0.1 * np.diag(rng.uniform(size=12)) for _ in range(3)])
-    s[1, :, 0] = s[1, :, 1] = 0.0  # two zero columns: no LU factor
-    rhs = rng.normal(size=(3, 12, 19))
-    with pytest.raises(np.linalg.LinAlgError):
-        np.linalg.solve(s, rhs)
-    sol = _solve_lanes(s, rhs)
-    assert np.isnan(sol[1]).all()
-    for k in (0, 2):
-        np.testing.assert_array_equal(sol[k], np.linalg.solve(s[k], rhs[k]))
 
 
 def test_max_eigenvalue_per_lane_with_an_isotropic_lane():

@@ -36,7 +36,7 @@ Noise (defaults in :class:`EkfConfig`)
 
 Update
     H = [1_12 0] measures eta and eta_dot, so S = P[:12, :12] + R and K = P[:, :12] S^-1 (Cholesky
-    solve; LU if S is not numerically positive definite). Joseph form
+    solve; Gaussian elimination if S is not numerically positive definite). Joseph form
     P = (1 - K H) P (1 - K H)^T + K R K^T keeps P positive semi-definite under rounding; it is evaluated
     expanded, as P - K H P + (K S - P H^T) K^T, which is the same polynomial in K for any K (not the
     optimal-gain shortcut P - K H P), and P is then symmetrized. Angle innovations are wrapped to
@@ -46,10 +46,11 @@ Output: [w[:3], Theta^-T w[3:]] = [f_ex world (N), M_body (N m)] at the estimate
 
 Implementation
     update runs at every sample beside a flight stack, so the nonlinear model, its Jacobian, the state
-    step and the output are Python scalars in closed form, and numpy handles only the 18x18 covariance
-    (a few calls per step). test_ekf checks them against a dense matrix reference built on model.py.
-    On lanes (B runs, lanes.py) the same scalar code runs on (B,) arrays, x is (18, B) and P a (B, 18, 18)
-    stack; S is then solved by batched LU (np.linalg.solve: LAPACK has no batched Cholesky).
+    step and the output are Python scalars in closed form, and the 18x18 covariance step (Phi, predict,
+    solve, Joseph) is one compiled kernel, ekf_kernels.predict_correct. test_ekf checks them against a
+    dense matrix reference built on model.py. On lanes (B runs, lanes.py) the same scalar code runs on (B,)
+    arrays, x is (18, B) and P a (B, 18, 18) stack, and the kernel loops over the lanes; one filter is its
+    B = 1. The kernels (and numba, ~1 s to import) load when the first EKF is built, not with the registry.
 """
 
 from __future__ import annotations
@@ -58,7 +59,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dposv
 
 from .. import lanes
 from ..bounds import Bound
@@ -126,7 +126,13 @@ _JAC_COLS = np.array([3, 4, 5] * 3 + [3, 4, 9, 10, 11, 15, 16, 17] * 3)
 _F_TEMPLATE = np.zeros((18, 18))
 _F_TEMPLATE[range(6), range(6, 12)] = 1.0
 _F_INDEX = np.r_[(_JAC_ROWS + 6) * 18 + _JAC_COLS, [6 * 18 + 12, 7 * 18 + 13, 8 * 18 + 14]]
-_EYE = np.eye(18)
+
+
+def _kernels():
+    """The compiled covariance kernels, imported on first use: numba costs ~1 s per process, which a node
+    running only AGNO should not pay."""
+    from . import ekf_kernels
+    return ekf_kernels
 
 
 def _acceleration_terms(x: list, u: list, params: VehicleParams) -> tuple[list, list]:
@@ -219,7 +225,8 @@ def acceleration_jacobian(x: np.ndarray, u: np.ndarray, params: VehicleParams) -
 
 
 def _taylor(x: list, u: list, dt, params: VehicleParams) -> tuple[list, np.ndarray]:
-    """:func:`taylor_step` on lists of lane values: (x+ (18), Phi (18, 18), or (B, 18, 18) for lanes)."""
+    """The state step of :func:`taylor_step` on lists of lane values: (x+ (18), F = df/dx as a (B, 18, 18) stack,
+    B = 1 for floats)."""
     acc, values = _acceleration_terms(x, u, params)
     r1, r2, r3 = x[9:12]
     a4, a5, a6 = acc[3:]
@@ -237,51 +244,33 @@ def _taylor(x: list, u: list, dt, params: VehicleParams) -> tuple[list, np.ndarr
     if lanes.is_lanes(dt):
         f_jac = np.repeat(_F_TEMPLATE[None], len(dt), axis=0)
         f_jac.reshape(len(dt), 324)[:, _F_INDEX] = lanes.stack(entries).T
-        half, dt = half[:, None, None], dt[:, None]  # per matrix of the stack, per diagonal entry
     else:
         f_jac = _F_TEMPLATE.copy()
         f_jac.put(_F_INDEX, entries)
-    # Phi = 1 + F (dt 1 + dt^2/2 F).
-    g = f_jac * half
-    _diagonal(g)[...] += dt
-    phi = f_jac @ g
-    phi += _EYE
-    return x_next, phi
+        f_jac = f_jac[None]
+    return x_next, f_jac
 
 
-def _diagonal(matrix: np.ndarray) -> np.ndarray:
-    """A writable view of the diagonal of a fresh (C-contiguous) (18, 18) matrix, or (B, 18) of a (B, 18, 18) stack."""
-    return matrix.ravel()[::19] if matrix.ndim == 2 else matrix.reshape(len(matrix), 324)[:, ::19]
+def _dt_stack(dt) -> np.ndarray:
+    """dt as the kernels' (B,) float64 array (B = 1 for one filter)."""
+    return np.ascontiguousarray(dt, dtype=float).reshape(-1)
 
 
 def taylor_step(x: np.ndarray, u: np.ndarray, dt: float, params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
-    """(x+, Phi): the second-order Taylor step of the module docstring over dt with u held."""
-    x_next, phi = _taylor(x.tolist(), u.tolist(), dt, params)
-    return np.array(x_next), phi
-
-
-def _solve_lanes(s: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """S^-1 rhs of each S of a stack. S = P + R is symmetric positive definite (R > 0), so its inverse is as good
-    as a solve, and numpy's batched inverse and product take half the time of its batched solve (7.0 vs 3.4 ms at
-    1024 lanes). An exactly singular S (a lane gone to garbage) gives nan in its lane only: the batched inverse
-    raises for the whole stack then (nan and inf do not stop it)."""
-    try:
-        return np.linalg.inv(s) @ rhs
-    except np.linalg.LinAlgError:
-        if len(s) == 1:
-            return np.full(rhs.shape, math.nan)
-        return np.array([_solve_lanes(a[None], b[None])[0] for a, b in zip(s, rhs)])
+    """(x+, Phi): the second-order Taylor step of the module docstring over dt with u held; Phi = 1 + F (dt 1 +
+    dt^2/2 F) is the kernels' (ekf_kernels.transition)."""
+    x_next, f_jac = _taylor(x.tolist(), u.tolist(), dt, params)
+    return np.array(x_next), _kernels().transition(f_jac, _dt_stack(dt))[0]
 
 
 class _Noise:
-    """The diagonal q (18,) of Q = diag(q) dt, R (12, 12) and P0 (18, 18) of an EkfConfig: constants in one object,
-    which lanes.snapshot and keep_where pass over (they merge arrays per lane)."""
+    """The diagonals q (18,) of Q = diag(q) dt and r (12,) of R, and P0 (18, 18) of an EkfConfig: constants in one
+    object, which lanes.snapshot and keep_where pass over (they merge arrays per lane)."""
 
     def __init__(self, config: EkfConfig) -> None:
         self.q = np.array(config.q_eta + config.q_eta_dot + config.q_wrench)
-        r = np.array(config.r_eta + config.r_eta_dot)
-        self.r = np.diag(r)
-        self.p0 = np.diag(np.concatenate([r, config.p0_wrench]))
+        self.r = np.array(config.r_eta + config.r_eta_dot)
+        self.p0 = np.diag(np.concatenate([self.r, config.p0_wrench]))
 
 
 class ExtendedKalmanFilter:
@@ -296,6 +285,7 @@ class ExtendedKalmanFilter:
             raise ValueError(f"dt must be finite and > 0 s, got {dt}")
         self.params, self.dt, self.config, self.name = params, dt, config, "ekf"
         self._noise = _Noise(config)
+        self._kernels = _kernels()
         self.reset()
 
     def reset(self) -> None:
@@ -313,10 +303,8 @@ class ExtendedKalmanFilter:
             self._x = lanes.stack(eta + eta_dot + [0.0] * 6)
             self._p = np.broadcast_to(self._noise.p0, (*np.shape(t), 18, 18)).copy()
             return np.zeros((6, *np.shape(t)))
-        x, phi = _taylor(lanes.rows(self._x), u, dt, self.params)
-        p = phi @ self._p @ phi.mT
-        _diagonal(p)[...] += np.multiply.outer(dt, self._noise.q)
-        x = self._correct(x, p, eta + eta_dot)
+        x, f_jac = _taylor(lanes.rows(self._x), u, dt, self.params)
+        x = self._correct(x, f_jac, dt, eta + eta_dot)
         self._x = np.array(x)
         roll, pitch = x[3], x[4]
         ops = lanes.of(roll)
@@ -324,37 +312,21 @@ class ExtendedKalmanFilter:
         m_body = _theta_inv_t(ops.cos(pitch), ops.sin(pitch), cf, ops.sin(roll) / cf, *x[15:])
         return np.array(x[12:15] + list(m_body))
 
-    def _correct(self, x: list, p: np.ndarray, z: list) -> list:
-        """Measurement update of the predicted x (18), P with z = [eta, eta_dot]; sets P and nis, returns x."""
-        p_rows = p[..., :12, :]  # H P
+    def _correct(self, x: list, f_jac: np.ndarray, dt, z: list) -> list:
+        """Covariance step (predict and correct, ekf_kernels.predict_correct) and measurement update of the
+        predicted x (18) with z = [eta, eta_dot]; sets P and nis, returns x."""
         innovation = [zi - xi for zi, xi in zip(z, x)]
         innovation[3:6] = [wrap_angle(a) for a in innovation[3:6]]
-        s = p_rows[..., :12] + self._noise.r
-        # One solve gives K^T = S^-1 P[:12, :] (S, P symmetric) and S^-1 y, and (S^-1 y)^T rhs = [K y, y^T S^-1 y].
-        if p.ndim == 2:
-            rhs = np.empty((12, 19), order="F")  # LAPACK's layout, so dposv does not copy it
-            rhs[:, :18] = p_rows
-            rhs[:, 18] = innovation
-            _, sol, info = dposv(s, rhs)  # Cholesky
-            if info:  # S not numerically positive definite: fall back to LU
-                sol = np.linalg.solve(s, rhs)
-            *dx, self._nis = (sol[:, 18] @ rhs).tolist()
+        one = self._p.ndim == 2
+        y = np.array([innovation]) if one else np.ascontiguousarray(lanes.stack(innovation).T)
+        p, dx_nis = self._kernels.predict_correct(self._p[None] if one else self._p, f_jac, _dt_stack(dt),
+                                                  self._noise.q, self._noise.r, y)
+        if one:
+            self._p, (*dx, self._nis) = p[0], dx_nis[0].tolist()
         else:
-            rhs = np.concatenate([p_rows, lanes.stack(innovation).T[:, :, None]], axis=2)
-            sol = _solve_lanes(s, rhs)
-            *dx, self._nis = (sol[:, None, :, 18] @ rhs)[:, 0].T
-        gain_t = sol[..., :18]
-        gain = gain_t.mT
+            self._p, (*dx, self._nis) = p, dx_nis.T
         x = [xi + d for xi, d in zip(x, dx)]
         x[3:6] = [wrap_angle(a) for a in x[3:6]]
-        # Joseph form, expanded: (1 - K H) P (1 - K H)^T + K R K^T = P - K H P + (K S - P H^T) K^T for any K.
-        p_plus = p - gain @ p_rows
-        residual = gain @ s
-        residual -= p[..., :12]
-        p_plus += residual @ gain_t
-        p_plus += p_plus.mT
-        p_plus *= 0.5
-        self._p = p_plus
         return x
 
     def diagnostics(self) -> dict[str, float]:
