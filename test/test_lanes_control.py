@@ -163,6 +163,40 @@ def test_masked_steps_match_scalar_objects_that_skip_them():
     assert worst <= TOL
 
 
+def test_gather_step_scatter_is_the_masked_step():
+    """Stepping a gather of the stepping lanes (lanes.gather, lanes.scatter) gives the masked step's state and
+    outputs, bit for bit, for the admittance and the controller."""
+    data = trajectories(seed=13)
+    rng = np.random.default_rng(6)
+    masked, compact = (AdmittanceFilter(CONFIG), FlightController(P)), (AdmittanceFilter(CONFIG), FlightController(P))
+
+    def step(filt, ctl, k, pick):
+        ref = filt.update(data["t"][k][pick], data["wrench"][k][:, pick])
+        return ref, ctl.update(data["t"][k][pick], data["eta"][k][:, pick], data["eta_dot"][k][:, pick], ref)
+
+    everything = np.arange(B)
+    for objects in (masked, compact):
+        step(*objects, 0, everything)
+    for k in range(1, STEPS):
+        index = np.sort(rng.choice(B, rng.integers(1, B + 1), replace=False))
+        before = [lanes.snapshot(obj) for obj in masked]
+        ref, w = step(*masked, k, everything)
+        for obj, state in zip(masked, before):
+            lanes.keep_where(obj, state, np.isin(everything, index))
+        subs = [lanes.gather(obj, index, B) for obj in compact]
+        sub_ref, sub_w = step(*subs, k, index)
+        for obj, sub in zip(compact, subs):
+            lanes.scatter(obj, sub, index, B)
+        assert np.array_equal(sub_w, w[:, index], equal_nan=True)
+        assert np.array_equal(sub_ref.eta, ref.eta[:, index], equal_nan=True)
+        for a, b in zip(masked, compact):
+            for key in ("_t", "_pos", "_vel", "_acc", "_disturbance", "_tilt"):
+                if hasattr(a, key):
+                    shape = np.broadcast_shapes(np.shape(getattr(a, key)), np.shape(getattr(b, key)))
+                    assert np.array_equal(np.broadcast_to(getattr(a, key), shape),
+                                          np.broadcast_to(getattr(b, key), shape), equal_nan=True), (key, k)
+
+
 def test_lanes_refuse_what_only_one_run_supports():
     t, wrench = np.array([0.1, 0.2]), np.zeros((4, 2))
     with pytest.raises(ValueError, match="lanes"):

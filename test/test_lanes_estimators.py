@@ -166,14 +166,43 @@ def test_snapshot_and_keep_where_restore_every_state_entry():
             assert est._x.shape == (18, B) and est._p.shape == (B, 18, 18)
 
 
+@pytest.mark.parametrize(("name", "options"), ESTIMATORS)
+def test_gather_step_scatter_is_the_masked_step(name, options):
+    """Stepping a gather of the stepping lanes and scattering it back leaves every lane where the masked step
+    (snapshot, update on all lanes, keep_where) does, bit for bit, and gives the stepping lanes the same output."""
+    t, eta, eta_dot, u = trajectories(seed=3)
+    masked, compact = make_estimator(name, **options), make_estimator(name, **options)
+    for est in (masked, compact):
+        est.update(*lane_sample(t, eta, eta_dot, u, 0))
+    rng = np.random.default_rng(4)
+    for step in range(1, 60):
+        index = np.sort(rng.choice(B, rng.integers(1, B + 1), replace=False))
+        mask = np.isin(np.arange(B), index)
+        sample = lane_sample(t, eta, eta_dot, u, step)
+        before = lanes.snapshot(masked)
+        out = masked.update(*sample)
+        lanes.keep_where(masked, before, mask)
+        sub = lanes.gather(compact, index, B)
+        sub_out = sub.update(sample[0][index], *(v[:, index] for v in sample[1:]))
+        lanes.scatter(compact, sub, index, B)
+        np.testing.assert_array_equal(sub_out, out[:, index])
+        for key, value in vars(masked).items():
+            if isinstance(value, np.ndarray | list | tuple | float):  # the state (constants: each object's own)
+                assert_same(getattr(compact, key), value, f"{name}.{key} at step {step}")
+    with pytest.raises(TypeError, match="not a state of 5 lanes"):
+        lanes.gather(compact, index, B + 1)
+
+
 def assert_same(value, expected, where: str) -> None:
-    """value equals expected entry by entry, through lists and tuples (keep_where may turn a float into lanes)."""
+    """value equals expected entry by entry, through lists and tuples (keep_where may turn a float into lanes, and
+    scatter keeps a float that every lane shares)."""
     if isinstance(expected, list | tuple):
         assert type(value) is type(expected) and len(value) == len(expected), where
         for v, e in zip(value, expected):
             assert_same(v, e, where)
     elif isinstance(value, np.ndarray) or isinstance(expected, np.ndarray):
-        np.testing.assert_array_equal(value, np.broadcast_to(expected, np.shape(value)), err_msg=where)
+        shape = np.broadcast_shapes(np.shape(value), np.shape(expected))
+        np.testing.assert_array_equal(np.broadcast_to(value, shape), np.broadcast_to(expected, shape), err_msg=where)
     else:
         assert value is expected or value == expected, where
 

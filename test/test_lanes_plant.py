@@ -1,4 +1,4 @@
-"""RigidBodyPlant.lanes: B runs side by side reproduce B scalar plants (lanes.py), and the lane forms of
+"""A RigidBodyPlant of B bodies: B runs side by side reproduce B scalar plants (lanes.py), and the lane forms of
 ShiftingCom.at, euler_from_quaternion and body_rates_to_euler_rates give each lane's float result."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from agno_msgs_free_pkg.allocation import CarrierActuators, ControlAllocator
 from agno_msgs_free_pkg.model import VehicleParams, body_rates_to_euler_rates, euler_from_quaternion
-from agno_msgs_free_pkg.plant import PlantState, RigidBodyPlant, RotorErrors, ShiftingCom
+from agno_msgs_free_pkg.plant import ImperfectRotors, PlantState, RigidBodyPlant, RotorErrors, ShiftingCom
 from agno_msgs_free_pkg.vehicles import RigidBodyParams, RotorAllocator, load_vehicle
 
 P = VehicleParams()
@@ -66,7 +66,7 @@ def test_lanes_reproduce_scalar_plants(form):
     rows, lane_push = _pushes(7)
     human = rows if form == "list" else (lambda t: np.array(np.broadcast_arrays(*rows(t))))
     actuators = CarrierActuators(P)
-    plant = RigidBodyPlant.lanes(BODIES, actuators, COMS, ERRORS, substeps=2)
+    plant = RigidBodyPlant(BODIES, substeps=2, actuators=actuators, com_offset=COMS, rotor_errors=ERRORS)
     runs = [RigidBodyPlant(BODIES[b], PlantState.at_rest(), 2, actuators=actuators, com_offset=COMS[b],
                            rotor_errors=ERRORS[b]) for b in range(B)]
     pushes = [lane_push(b) for b in range(B)]
@@ -126,9 +126,18 @@ def test_euler_lanes_are_each_run_bit_for_bit():
 
 
 def test_lanes_refuse_what_they_cannot_run():
+    x500 = load_vehicle("x500")
     with pytest.raises(ValueError, match="CarrierActuators"):
-        RigidBodyPlant.lanes([load_vehicle("x500")], RotorAllocator(load_vehicle("x500")), [(0.0, 0.0, 0.0)], [None])
-    with pytest.raises(ValueError, match="per lane, got 2, 1, 2"):
-        RigidBodyPlant.lanes([P, P], CarrierActuators(P), [(0.0, 0.0, 0.0)], [None, None])
+        RigidBodyPlant([x500], actuators=RotorAllocator(x500), com_offset=[(0.0, 0.0, 0.0)], rotor_errors=[None])
+    with pytest.raises(ValueError, match="per-lane errors need the carrier's actuators"):
+        ImperfectRotors(RotorAllocator(x500), [RotorErrors()])
+    with pytest.raises(ValueError, match="per lane, got 2 bodies"):
+        RigidBodyPlant([P, P], actuators=CarrierActuators(P), com_offset=[(0.0, 0.0, 0.0)], rotor_errors=[None, None])
+    with pytest.raises(ValueError, match="per lane, got 2 bodies"):  # the one-run defaults are not per lane
+        RigidBodyPlant([P, P], actuators=CarrierActuators(P))
+    with pytest.raises(ValueError, match="start at rest"):
+        RigidBodyPlant([P], PlantState.at_rest(), actuators=CarrierActuators(P), com_offset=[(0.0, 0.0, 0.0)],
+                       rotor_errors=[None])
     with pytest.raises(ValueError, match="thrust_scale"):  # each lane's errors checked as its run's
-        RigidBodyPlant.lanes([P, P], CarrierActuators(P), [(0.0, 0.0, 0.0)] * 2, [None, RotorErrors((1.0,) * 3)])
+        RigidBodyPlant([P, P], actuators=CarrierActuators(P), com_offset=[(0.0, 0.0, 0.0)] * 2,
+                       rotor_errors=[None, RotorErrors((1.0,) * 3)])

@@ -15,7 +15,9 @@ Conventions
   either into its list of n lane values.
 * A stack of matrices is (n, m) for one run or (B, n, m) for B (lanes first: numpy's batched linear algebra).
 * A masked step (some lanes take a sample, others wait): :func:`snapshot` an object's state before and
-  :func:`keep_where` after, which puts back the old state in the lanes that did not step.
+  :func:`keep_where` after, which puts back the old state in the lanes that did not step. When only a few lanes
+  step, :func:`gather` a copy of the object with just those lanes, step it, and :func:`scatter` it back: the same
+  arithmetic per lane, on fewer lanes.
 
 numpy's sin, cos, asin, atan2, sqrt, exp, expm1 and ``**`` give the same bits as ``math``'s on this platform
 (checked by test_lanes), so a lane reproduces a scalar run to rounding (hypot and matrix products aside); ``**`` of
@@ -24,6 +26,7 @@ the exponents 0.5, 2 and -1 only through :func:`power` (numpy takes sqrt, a squa
 
 from __future__ import annotations
 
+import copy
 import math
 import operator
 import sys
@@ -140,9 +143,9 @@ vars(floats).update(sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, ex
                     power=operator.pow, rows=np.ndarray.tolist)
 
 
-def of(value) -> ModuleType:
-    """The functions for ``value``'s kind: this module for a lane array, :data:`floats` for a float."""
-    return _THIS if type(value) is _ARRAY else floats
+def of(*values) -> ModuleType:
+    """The functions for the values' kind: this module if any is a lane array, :data:`floats` if all are floats."""
+    return _THIS if is_lanes(*values) else floats
 
 
 def rows(v) -> list:
@@ -196,6 +199,55 @@ def keep_where(obj, before: dict, mask: np.ndarray) -> None:
     state = vars(obj)
     for key, old in before.items():
         state[key] = _merge(mask, state[key], old)
+
+
+def _gather(value, index: np.ndarray, count: int):
+    if type(value) is _ARRAY:
+        if value.shape[0 if value.ndim == 3 else -1] != count:
+            raise TypeError(f"lanes.gather: an array {value.shape} that is not a state of {count} lanes")
+        return value[index] if value.ndim == 3 else value[..., index]
+    if type(value) in (list, tuple):
+        return type(value)(_gather(v, index, count) for v in value)
+    return value
+
+
+def gather(obj, index: np.ndarray, count: int):
+    """A shallow copy of ``obj`` (``count`` lanes) whose state holds only the lanes ``index`` (int array, in that
+    order). Every array attribute, also inside lists and tuples, must be a lane value, a vector or a matrix stack
+    (the state of a primed kernel; its constants are floats or objects, which the copy shares). Step the copy, then
+    :func:`scatter` it back."""
+    sub = copy.copy(obj)
+    vars(sub).update((key, _gather(value, index, count)) for key, value in vars(obj).items())
+    return sub
+
+
+def _scatter(index: np.ndarray, count: int, new, old):
+    if type(new) is _ARRAY or type(old) is _ARRAY or (isinstance(new, float | int) and isinstance(old, float | int)):
+        if type(new) is not _ARRAY and type(old) is not _ARRAY and new == old:
+            return old  # a lane value the same in every lane (a float) that the step left alone
+        shape = np.shape(new) if type(new) is _ARRAY else np.shape(old)[:-1] + (len(index),)
+        stack = len(shape) == 3  # matrices: lanes first
+        shape = (count, *shape[1:]) if stack else (*shape[:-1], count)
+        full = old.copy() if type(old) is _ARRAY and old.shape == shape else np.array(np.broadcast_to(old, shape),
+                                                                                        dtype=float)
+        if stack:
+            full[index] = new
+        else:
+            full[..., index] = new
+        return full
+    if type(new) in (list, tuple) and type(old) in (list, tuple) and len(new) == len(old):
+        return type(new)(_scatter(index, count, a, b) for a, b in zip(new, old))
+    if new is old or new == old:
+        return old
+    raise TypeError(f"lanes.scatter: cannot put {type(new).__name__} back into {type(old).__name__} per lane")
+
+
+def scatter(obj, sub, index: np.ndarray, count: int) -> None:
+    """Write the state of ``sub`` (a stepped :func:`gather` of ``obj`` at ``index``) back into those lanes of
+    ``obj`` (``count`` lanes, each array attribute a new array); the other lanes keep theirs."""
+    state = vars(obj)
+    for key, new in vars(sub).items():
+        state[key] = _scatter(index, count, new, state[key])
 
 
 _THIS = sys.modules[__name__]

@@ -275,7 +275,7 @@ def body_rates_to_euler_rates(xi: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """xi_dot = Theta^-1 omega_body (closed form; det Theta = cos(phi), singular at phi = +-90 deg). For B runs
     (lanes.py): xi and omega (3, B) arrays or 3 lane values each -> (3, B)."""
     phi, theta = xi[0], xi[1]
-    ops = lanes if isinstance(phi, np.ndarray) or isinstance(theta, np.ndarray) else lanes.floats  # once per call
+    ops = lanes.of(phi, theta)  # once per call
     sf, cf = ops.sin(phi), ops.cos(phi)
     st, ct = ops.sin(theta), ops.cos(theta)
     w1, w2, w3 = omega
@@ -341,7 +341,7 @@ def euler_from_quaternion(q) -> np.ndarray:
     (lanes.py): q a (4, B) array or 4 lane values -> (3, B)."""
     w, x, y, z = q
     r21 = 2 * (y * z + w * x)
-    ops = lanes if isinstance(r21, np.ndarray) else lanes.floats  # once per call (r21 has every component)
+    ops = lanes.of(r21)  # once per call (r21 has every component)
     phi = ops.asin(ops.maximum(-1.0, ops.minimum(1.0, r21)))  # not clip: a float NaN still gives pi/2
     theta = ops.atan2(-2 * (x * z - w * y), 1 - 2 * (x * x + y * y))
     psi = ops.atan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z))

@@ -8,14 +8,14 @@ than the model's (pass it as ``params`` with the nominal actuators), a CoM away 
 refer to, static or sliding (:class:`ShiftingCom`), and rotors whose thrust coefficient is off or whose thrust lags the
 command (:class:`RotorErrors`). ``step`` always reports the nominal [T, tau] of the commands: what the stack believes.
 
-:meth:`RigidBodyPlant.lanes` integrates B such runs side by side with the same code (lanes.py): every scalar of the
-equations is then a (B,) array, one entry per run.
+A :class:`RigidBodyPlant` built with B bodies integrates B such runs side by side with the same code (lanes.py): every
+scalar of the equations is then a (B,) array, one entry per run.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,10 +132,16 @@ class ImperfectRotors:
     ``produced(command)``: the nominal [T, tau] (what the stack believes, reported by the plant). ``acting(command,
     dt)``: the [T, tau] the body feels over the next dt s: per rotor, the nominally clipped thrust through the lag
     (exact first-order response to a command held over dt, averaged over it; the first call starts at the command),
-    times its thrust scale in the thrust rows (T, tau_x, tau_y) and unscaled in the drag row (tau_z). :meth:`lanes`:
-    B runs' errors on the carrier's actuators."""
+    times its thrust scale in the thrust rows (T, tau_x, tau_y) and unscaled in the drag row (tau_z).
 
-    def __init__(self, nominal, errors: RotorErrors) -> None:
+    errors: one RotorErrors, or B runs' side by side (a sequence, lanes.py; the carrier's actuators only): ``acting``
+    then takes commands (8, B) and gives lane k, (4, B), what ImperfectRotors(nominal, errors[k]) gives."""
+
+    def __init__(self, nominal, errors: RotorErrors | Sequence[RotorErrors]) -> None:
+        per_lane = not isinstance(errors, RotorErrors)
+        if per_lane and not isinstance(nominal, CarrierActuators):
+            raise ValueError("ImperfectRotors: per-lane errors need the carrier's actuators (CarrierActuators), got "
+                             f"{type(nominal).__name__}")
         if isinstance(nominal, CarrierActuators):
             limits = nominal.limits
             self._matrix = nominal.allocator.gamma @ np.kron(np.eye(2), limits.mixer)
@@ -153,28 +159,23 @@ class ImperfectRotors:
         else:
             raise ValueError(f"ImperfectRotors: needs CarrierActuators or a vehicles.RotorAllocator, got {nominal!r}")
         n = self._matrix.shape[1]
-        scale = errors.thrust_scale or (1.0,) * (n // per_scale)
-        if len(scale) * per_scale != n:
-            raise ValueError(f"RotorErrors.thrust_scale: expected {what} values, got {len(scale)}")
-        self.nominal, self.errors = nominal, errors
-        self._scale = np.repeat(scale, per_scale)
-        self._tau = errors.time_constant
-        self._lag = self._lagging = self._tau > 0  # lanes: _lag per lane, _lagging whether any lane lags
-        self._ops = lanes.floats
+        scales = []
+        for each in errors if per_lane else (errors,):
+            scale = each.thrust_scale or (1.0,) * (n // per_scale)
+            if len(scale) * per_scale != n:
+                raise ValueError(f"RotorErrors.thrust_scale: expected {what} values, got {len(scale)}")
+            scales.append(np.repeat(scale, per_scale))
+        self.nominal, self.errors = nominal, tuple(errors) if per_lane else errors
+        if per_lane:
+            tau = np.array([e.time_constant for e in errors])
+            self._scale = np.stack(scales, axis=-1)
+            self._lag, self._lagging, self._ops = tau > 0, bool(np.any(tau > 0)), lanes  # per lane; whether any
+            self._tau = np.where(tau > 0, tau, 1.0)  # 1 s in the lanes without lag: their unused quotients finite
+        else:
+            self._scale, self._tau = scales[0], errors.time_constant
+            self._lag = self._lagging = self._tau > 0
+            self._ops = lanes.floats
         self._lagged: np.ndarray | None = None  # per-rotor thrust (N, nominal units) at the end of the last step
-
-    @classmethod
-    def lanes(cls, nominal: CarrierActuators, errors) -> ImperfectRotors:
-        """B runs' RotorErrors side by side on the carrier's actuators (lanes.py): ``acting`` then takes commands
-        (8, B) and gives lane k, (4, B), what ImperfectRotors(nominal, errors[k]) gives."""
-        each = [cls(nominal, e) for e in errors]  # each checked against the actuators
-        rotors = each[0]
-        rotors.errors = tuple(errors)
-        rotors._scale = np.stack([r._scale for r in each], axis=-1)
-        tau = np.array([e.time_constant for e in errors])
-        rotors._lag, rotors._lagging, rotors._ops = tau > 0, bool(np.any(tau > 0)), lanes
-        rotors._tau = np.where(tau > 0, tau, 1.0)  # 1 s in the lanes without lag: their unused quotients finite
-        return rotors
 
     def produced(self, command) -> np.ndarray:
         return self.nominal.produced(command)
@@ -195,7 +196,7 @@ class ImperfectRotors:
 
 @dataclass(frozen=True)
 class PlantState:
-    """Each field (n,) for one run, or (n, B) for B lanes (RigidBodyPlant.lanes; from_vector: one run)."""
+    """Each field (n,) for one run, or (n, B) for B lanes (a RigidBodyPlant of B bodies; from_vector: one run)."""
 
     position: np.ndarray
     velocity: np.ndarray
@@ -273,49 +274,54 @@ class RigidBodyPlant:
         of each step): where the true CoM is relative to the point the actuators' [T, tau] refer to (a shifted
         payload): about the CoM the thrust then has the moment -c x (0, 0, T), which the body feels but ``step`` does
         not report (it returns the [T, tau] produced about the nominal point: what the flight stack knows).
-        rotor_errors: what the rotors really produce (:class:`ImperfectRotors`); ``step`` still reports the nominal."""
+        rotor_errors: what the rotors really produce (:class:`ImperfectRotors`); ``step`` still reports the nominal.
+
+        Lanes (lanes.py): ``params`` a list or tuple of B rigid bodies flies B runs side by side, all from rest at
+        the origin (``state`` None): lane k integrates what this plant with params[k], com_offset[k] and
+        rotor_errors[k] does (to rounding in the matrix products). The actuators are then the shared carrier's
+        (CarrierActuators, required), and com_offset (3 values or a ShiftingCom) and rotor_errors (RotorErrors or
+        None) are one per lane. ``step`` takes u_q (8, B) and returns (4, B), ``human(t)`` gives (6, B) or 6 lane
+        values, ``true_wrench`` is (6, B) and the state's fields (n, B); attachment_wrenches is for one run."""
         if substeps < 1:
             raise ValueError(f"RigidBodyPlant: substeps must be >= 1, got {substeps}")
-        self.com_offset = com_offset if isinstance(com_offset, ShiftingCom) else _com("RigidBodyPlant", "com_offset",
-                                                                                      com_offset)
-        self.params = params
         self.substeps = substeps
-        self.actuators = CarrierActuators(params) if actuators is None else actuators
-        self.rotors = None if rotor_errors is None else ImperfectRotors(self.actuators, rotor_errors)
+        self._erring: np.ndarray | None = None  # lanes: which have rotor errors (None: all or none)
+        if isinstance(params, list | tuple):
+            self._lanes(params, state, actuators, com_offset, rotor_errors)
+        else:
+            self.params = params
+            self.com_offset = com_offset if isinstance(com_offset, ShiftingCom) else _com(
+                "RigidBodyPlant", "com_offset", com_offset)
+            self.actuators = CarrierActuators(params) if actuators is None else actuators
+            self.rotors = None if rotor_errors is None else ImperfectRotors(self.actuators, rotor_errors)
+            self._ops = lanes.floats  # picked once: per call, each type check costs what a float op does
+            self._constants = _rigid_body(params)
+            self.state = state if state is not None else PlantState.at_rest()
         if isinstance(self.actuators, CarrierActuators):  # the carrier's rotors and allocator (component view)
             self.limits, self.allocator = self.actuators.limits, self.actuators.allocator
-        self._erring: np.ndarray | None = None  # lanes: which have rotor errors (None: all or none)
-        self._ops = lanes.floats  # lanes(): lanes (picked once: per call, each type check costs what a float op does)
-        self._constants = _rigid_body(params)
-        self.state = state if state is not None else PlantState.at_rest()
         self.time = 0.0
 
-    @classmethod
-    def lanes(cls, bodies, actuators: CarrierActuators, com_offsets, rotor_errors,
-              substeps: int = 2) -> RigidBodyPlant:
-        """B runs side by side (lanes.py), all from rest at the origin: lane k integrates what ``RigidBodyPlant(
-        bodies[k], PlantState.at_rest(), substeps, actuators=actuators, com_offset=com_offsets[k],
-        rotor_errors=rotor_errors[k])`` does (to rounding in the matrix products). The actuators are shared, the
-        carrier's (CarrierActuators); per lane a rigid body, a CoM offset (3 values or a ShiftingCom) and RotorErrors
-        or None. ``step`` then takes u_q (8, B) and returns (4, B), ``human(t)`` gives (6, B) or 6 lane values,
-        ``true_wrench`` is (6, B) and the state's fields (n, B); attachment_wrenches is for one run."""
+    def _lanes(self, bodies, state, actuators, com_offsets, rotor_errors) -> None:
+        """The constructor's lanes part (see its docstring): checks the per-lane arguments and sets their state."""
         count = len(bodies)
         if not isinstance(actuators, CarrierActuators):
-            raise ValueError("RigidBodyPlant.lanes: the carrier's actuators (allocation.CarrierActuators) only, got "
+            raise ValueError("RigidBodyPlant lanes: the carrier's actuators (allocation.CarrierActuators) only, got "
                              f"{type(actuators).__name__}: run other vehicles one at a time")
-        if count == 0 or len(com_offsets) != count or len(rotor_errors) != count:
-            raise ValueError("RigidBodyPlant.lanes: one body, CoM offset and rotor errors (or None) per lane, got "
-                             f"{count}, {len(com_offsets)}, {len(rotor_errors)}")
-        plant = cls(bodies[0], substeps=substeps, actuators=actuators)  # the shared parts; the lanes' below
-        plant.params = tuple(bodies)
-        plant._constants = tuple(np.array(c) for c in zip(*map(_rigid_body, bodies)))
-        plant.com_offset, plant._ops = ShiftingCom.lanes(com_offsets), lanes
+        if count == 0 or not isinstance(com_offsets, list | tuple) or not isinstance(rotor_errors, list | tuple) \
+                or len(com_offsets) != count or len(rotor_errors) != count:
+            raise ValueError("RigidBodyPlant lanes: one body, CoM offset and rotor errors (or None) per lane, got "
+                             f"{count} bodies, com_offset {com_offsets!r:.60}, rotor_errors {rotor_errors!r:.60}")
+        if state is not None:
+            raise ValueError("RigidBodyPlant lanes: the runs start at rest (state None)")
+        self.params, self.actuators = tuple(bodies), actuators
+        self.com_offset = ShiftingCom.lanes(com_offsets)
         erring = np.array([e is not None for e in rotor_errors])
-        if erring.any():
-            plant.rotors = ImperfectRotors.lanes(actuators, [e or RotorErrors() for e in rotor_errors])
-            plant._erring = None if erring.all() else erring
-        plant.state = PlantState.from_list([np.full(count, v) for v in PlantState.at_rest().as_list()])
-        return plant
+        self.rotors = ImperfectRotors(actuators, [e or RotorErrors() for e in rotor_errors]) if erring.any() else None
+        if erring.any() and not erring.all():
+            self._erring = erring
+        self._ops = lanes
+        self._constants = tuple(np.array(c) for c in zip(*map(_rigid_body, bodies)))
+        self.state = PlantState.from_list([np.full(count, v) for v in PlantState.at_rest().as_list()])
 
     def derivative(self, x: list, u: list, wrench_world) -> list:
         """d/dt of the flat state [p, v, q, omega] (13 lane values) under total u = [T, tau_body] and the world

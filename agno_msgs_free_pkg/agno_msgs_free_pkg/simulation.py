@@ -236,6 +236,9 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
 LANE_ARGUMENTS = frozenset(("scenario", "estimators", "driver", "params", "noise", "rng", "body", "com_offset",
                             "rotor_errors", "latency", "latency_rng"))
 NOISE_CHUNK = 256  # steps of normals drawn per lane at a time (the same stream as 12 per step)
+# A pass that only this fraction of the lanes take runs on those lanes alone (lanes.gather/scatter) rather than on
+# all of them masked (snapshot/keep_where): with jitter nearly every step has a second pass, for ~4 % of the lanes.
+COMPACT_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -284,9 +287,9 @@ def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -
     noisy = _shared([{"noisy": run.get("noise") is not None} for run in runs], "noisy")
     count = len(runs)
     every = np.ones(count, dtype=bool)
-    plant = RigidBodyPlant.lanes([run.get("body") or params for run in runs], CarrierActuators(params),
-                                 [run.get("com_offset", (0.0, 0.0, 0.0)) for run in runs],
-                                 [run.get("rotor_errors") for run in runs], substeps=2)
+    plant = RigidBodyPlant([run.get("body") or params for run in runs], substeps=2, actuators=CarrierActuators(params),
+                           com_offset=[run.get("com_offset", (0.0, 0.0, 0.0)) for run in runs],
+                           rotor_errors=[run.get("rotor_errors") for run in runs])
     push = PushLanes([run["scenario"] for run in runs])
     allocator, controller = ControlAllocator(params), FlightController(params)
     bank = {name: make_estimator(name, params, dt) for name in names}
@@ -319,6 +322,14 @@ def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -
     max_abs = {name: np.zeros(count) for name in names}
     recorded = {name: np.zeros((steps, 4, count)) for name in ["truth", *names]} if record else None
 
+    def step_consumers(group: list, t_j, eta_j, eta_dot_j, u_j) -> dict:
+        """One sample through the estimators, the admittance and the controller of ``group`` (consumers' order)."""
+        *estimators, admittance, control = group
+        newest = {name: estimator.update(t_j, eta_j, eta_dot_j, u_j) for name, estimator in zip(bank, estimators)}
+        ref = admittance.update(t_j, world_channels(newest[driver], eta_j[3:]))
+        u_q = allocator.allocate_within(control.update(t_j, eta_j, eta_dot_j, ref))
+        return {"estimates": newest, "ref": [ref.eta, ref.eta_dot, ref.eta_ddot], "u_q": u_q}
+
     def take(j: np.ndarray, mask: np.ndarray) -> dict:
         """Every consumer takes sample j[b] in the lanes of mask (the others keep their state)."""
         slot = j % ring
@@ -331,15 +342,27 @@ def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -
             except ValueError as err:
                 reasons[b] = f"{type(err).__name__}: {err}"
             failed[b] = True
-        partial = not mask.all()
+        index = np.flatnonzero(mask)
+        if len(index) <= count * COMPACT_FRACTION:  # a few lanes (a second arrival in a step): step only those
+            subs = [lanes.gather(c, index, count) for c in consumers]
+            outputs = step_consumers(subs, t_j[index], eta_j[:, index], eta_dot_j[:, index], u_j[:, index])
+            for c, sub in zip(consumers, subs):
+                lanes.scatter(c, sub, index, count)
+
+            def spread(value: np.ndarray) -> np.ndarray:  # the other lanes: zeros, which show() passes over
+                full = np.zeros((*value.shape[:-1], count))
+                full[..., index] = value
+                return full
+
+            return {"estimates": {name: spread(v) for name, v in outputs["estimates"].items()},
+                    "ref": [spread(v) for v in outputs["ref"]], "u_q": spread(outputs["u_q"])}
+        partial = len(index) < count
         before = [lanes.snapshot(c) for c in consumers] if partial else None
-        newest = {name: estimator.update(t_j, eta_j, eta_dot_j, u_j) for name, estimator in bank.items()}
-        ref = filt.update(t_j, world_channels(newest[driver], eta_j[3:]))
-        u_q = allocator.allocate_within(controller.update(t_j, eta_j, eta_dot_j, ref))
+        outputs = step_consumers(consumers, t_j, eta_j, eta_dot_j, u_j)
         if partial:
             for c, state in zip(consumers, before):
                 lanes.keep_where(c, state, mask)
-        return {"estimates": newest, "ref": [ref.eta, ref.eta_dot, ref.eta_ddot], "u_q": u_q}
+        return outputs
 
     def show(outputs: dict, mask: np.ndarray) -> None:
         for name in names:
