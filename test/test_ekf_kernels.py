@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from agno_msgs_free_pkg.estimators.ekf import _F_INDEX, _F_TEMPLATE, EkfConfig, _Noise
+from agno_msgs_free_pkg.estimators.ekf import _F_INDEX, EkfConfig, _Constants
 from agno_msgs_free_pkg.estimators.ekf_kernels import predict_correct, transition
+from agno_msgs_free_pkg.model import VehicleParams
 
-NOISE = _Noise(EkfConfig())
+NOISE = _Constants(EkfConfig(), VehicleParams())
 B = 5
 
 
 def jacobians(rng: np.random.Generator, lanes: int = B) -> np.ndarray:
     """F stacks with the EKF's sparsity (d eta/dt = eta_dot, 36 state-dependent entries) and carrier-like sizes."""
-    f = np.repeat(_F_TEMPLATE[None], lanes, axis=0)
+    f = np.zeros((lanes, 18, 18))
+    f[:, range(6), range(6, 12)] = 1.0
     f.reshape(lanes, 324)[:, _F_INDEX] = rng.normal(scale=3.0, size=(lanes, len(_F_INDEX)))
     return f
 

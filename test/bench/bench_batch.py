@@ -1,6 +1,7 @@
 """agno-batch speed: one closed-loop run, runs flown as lanes, and whole batches on each engine, side by side.
 
-* single run: noisy paper70 (70 s), agno, agno_tuned and ekf, driver agno, in this process (one core): x real time.
+* single run: noisy paper70 (70 s), agno, agno_tuned and ekf, driver agno, in this process (one core): x real time,
+  after a 0.1-s run that loads the EKF's compiled kernels (its time is printed too).
 * lanes: the published robustness study's runs (studies/robustness.yaml: random pushes, every perturbation) cut to
   --lane-duration s, flown by simulation.run_lanes B at a time in this process (one core), for several B, against the
   same runs flown one by one with run_closed_loop (batch.run_one): aggregate x real time and the speed-up.
@@ -21,7 +22,7 @@ import time
 
 import numpy as np
 from agno_msgs_free_pkg.batch import keep_freed_memory, load_study, run_arguments, run_batch, run_one
-from agno_msgs_free_pkg.scenarios import MeasurementNoise, get_scenario
+from agno_msgs_free_pkg.scenarios import MeasurementNoise, Scenario, get_scenario
 from agno_msgs_free_pkg.simulation import run_closed_loop, run_lanes
 
 ESTIMATORS = ["agno", "agno_tuned", "ekf"]
@@ -47,6 +48,9 @@ def main() -> int:
     print(f"machine: {os.cpu_count()} cores visible; load average {os.getloadavg()[0]:.2f} at start; "
           f"glibc keeps freed memory: {keep_freed_memory()}")
     scenario = get_scenario("paper70")
+    start = time.perf_counter()
+    run_closed_loop(Scenario("warm-up", ((0.0, 0.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.0, 0.0, 0.0))), ESTIMATORS)
+    print(f"first 0.1-s run (imports numba, loads or compiles the EKF's kernels): {time.perf_counter() - start:.2f} s")
     start = time.perf_counter()
     log = run_closed_loop(scenario, ESTIMATORS, noise=MeasurementNoise(), rng=np.random.default_rng(0))
     wall = time.perf_counter() - start
