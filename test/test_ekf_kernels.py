@@ -90,3 +90,19 @@ def test_an_indefinite_s_falls_back_to_elimination_and_a_singular_one_spoils_its
         dense_reference(p[2], f[2], dt[2], y[2])
     assert np.isnan(p_plus[2]).any() and np.isnan(dx_nis[2]).all()
     assert np.isfinite(p_plus[:2]).all()
+
+
+def test_building_an_ekf_loads_every_kernel_for_the_types_its_updates_pass():
+    """No sample of a node waits on numba: the first EKF built loads (or compiles) the kernels, and neither one
+    filter's updates nor lanes' add a specialization (a new one would compile on the first sample, ~10 s)."""
+    from agno_msgs_free_pkg.estimators import ekf_kernels, make_estimator
+
+    one, batch = make_estimator("ekf"), make_estimator("ekf")
+    kernels = [ekf_kernels.taylor, ekf_kernels.predict_correct, ekf_kernels.wrench_output]
+    loaded = [len(k.signatures) for k in kernels]
+    assert min(loaded) >= 1
+    hover = np.array([45.0, 0.0, 0.0, 0.0])
+    for k in range(3):
+        one.update(0.01 * k, np.zeros(6), np.zeros(6), hover)
+        batch.update(np.full(3, 0.01 * k), np.zeros((6, 3)), np.zeros((6, 3)), np.repeat(hover[:, None], 3, axis=1))
+    assert [len(k.signatures) for k in kernels] == loaded

@@ -55,6 +55,7 @@ Implementation
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -115,10 +116,13 @@ _JAC_COLS = np.array([3, 4, 5] * 3 + [3, 4, 9, 10, 11, 15, 16, 17] * 3)
 _F_INDEX = np.r_[(_JAC_ROWS + 6) * 18 + _JAC_COLS, [6 * 18 + 12, 7 * 18 + 13, 8 * 18 + 14]]
 
 
+@functools.cache
 def _kernels():
-    """The compiled covariance kernels, imported on first use: numba costs ~1 s per process, which a node
-    running only AGNO should not pay."""
+    """The compiled kernels, imported and loaded when the first EKF is built: before a node subscribes, so that no
+    sample waits on them (numba's import ~0.4 s, loading the cached machine code ~0.5 s, compiling it on a fresh
+    install ~10 s), and not by a node that runs only AGNO."""
     from . import ekf_kernels
+    ekf_kernels.warm_up(_F_INDEX)
     return ekf_kernels
 
 

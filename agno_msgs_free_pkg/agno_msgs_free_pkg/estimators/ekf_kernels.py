@@ -364,3 +364,13 @@ def predict_correct(p: np.ndarray, f: np.ndarray, dt: np.ndarray, q: np.ndarray,
             for j in range(18):
                 out[i, j] = 0.5 * (joseph[i, j] + joseph[j, i])
     return p_plus, dx_nis
+
+
+def warm_up(f_index: np.ndarray) -> None:
+    """Load (or, the first time, compile) every kernel for the argument types ekf.py passes, on one dummy lane."""
+    x, u, dt, body = np.zeros((18, 1)), np.zeros((4, 1)), np.full(1, 0.01), np.ones(5)
+    x_next, f = taylor(x, u, dt, body, f_index)
+    predict_correct(np.eye(18)[None], f, dt, np.ones(18), np.ones(12), np.zeros((1, 12)))
+    wrench_output(x_next)
+    acceleration(x, u, body)
+    transition(f, dt)
