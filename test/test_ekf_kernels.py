@@ -8,6 +8,8 @@ from agno_msgs_free_pkg.estimators.ekf import _F_INDEX, EkfConfig, _Constants
 from agno_msgs_free_pkg.estimators.ekf_kernels import predict_correct, transition
 from agno_msgs_free_pkg.model import VehicleParams
 
+from agno_msgs_free_pkg import lanes
+
 NOISE = _Constants(EkfConfig(), VehicleParams())
 B = 5
 
@@ -105,4 +107,7 @@ def test_building_an_ekf_loads_every_kernel_for_the_types_its_updates_pass():
     for k in range(3):
         one.update(0.01 * k, np.zeros(6), np.zeros(6), hover)
         batch.update(np.full(3, 0.01 * k), np.zeros((6, 3)), np.zeros((6, 3)), np.repeat(hover[:, None], 3, axis=1))
+    few = lanes.gather(batch, np.array([2, 0]), 3)  # its state in F order (fancy indexing)
+    assert not few._x.flags.c_contiguous
+    few.update(np.full(2, 0.03), np.zeros((6, 2)), np.zeros((6, 2)), np.repeat(hover[:, None], 2, axis=1))
     assert [len(k.signatures) for k in kernels] == loaded

@@ -202,12 +202,13 @@ class ExtendedKalmanFilter:
             return np.zeros((6, *np.shape(t)))
         one = self._x.ndim == 1
         kernels, dts = self._kernels, _dt_stack(dt)
-        x, f_jac = kernels.taylor(self._x[:, None] if one else self._x, _lanes_of(u), dts, self._constants.body,
-                                  _F_INDEX)
+        # C order for every array: the kernels were loaded for it (lanes.gather's fancy indexing gives F order).
+        x, f_jac = kernels.taylor(np.ascontiguousarray(self._x[:, None] if one else self._x), _lanes_of(u), dts,
+                                  self._constants.body, _F_INDEX)
         innovation = _lanes_of(eta + eta_dot) - x[:12]
         innovation[3:6] = wrap_angle(innovation[3:6])
-        p, dx_nis = kernels.predict_correct(self._p[None] if one else self._p, f_jac, dts, self._constants.q,
-                                            self._constants.r, np.ascontiguousarray(innovation.T))
+        p, dx_nis = kernels.predict_correct(np.ascontiguousarray(self._p[None] if one else self._p), f_jac, dts,
+                                            self._constants.q, self._constants.r, np.ascontiguousarray(innovation.T))
         x += dx_nis[:, :18].T
         x[3:6] = wrap_angle(x[3:6])
         wrench = kernels.wrench_output(x)
