@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from agno_msgs_free_pkg.estimators import ekf_kernels
 from agno_msgs_free_pkg.estimators.ekf import _F_INDEX, EkfConfig, _Constants
 from agno_msgs_free_pkg.estimators.ekf_kernels import predict_correct, transition
-from agno_msgs_free_pkg.model import VehicleParams
+from agno_msgs_free_pkg.model import VehicleParams, wrap_angle
 
 from agno_msgs_free_pkg import lanes
 
@@ -97,10 +98,10 @@ def test_an_indefinite_s_falls_back_to_elimination_and_a_singular_one_spoils_its
 def test_building_an_ekf_loads_every_kernel_for_the_types_its_updates_pass():
     """No sample of a node waits on numba: the first EKF built loads (or compiles) the kernels, and neither one
     filter's updates nor lanes' add a specialization (a new one would compile on the first sample, ~10 s)."""
-    from agno_msgs_free_pkg.estimators import ekf_kernels, make_estimator
+    from agno_msgs_free_pkg.estimators import make_estimator
 
     one, batch = make_estimator("ekf"), make_estimator("ekf")
-    kernels = [ekf_kernels.taylor, ekf_kernels.predict_correct, ekf_kernels.wrench_output]
+    kernels = [ekf_kernels.update]  # the only one an update calls from Python
     loaded = [len(k.signatures) for k in kernels]
     assert min(loaded) >= 1
     hover = np.array([45.0, 0.0, 0.0, 0.0])
@@ -111,3 +112,14 @@ def test_building_an_ekf_loads_every_kernel_for_the_types_its_updates_pass():
     assert not few._x.flags.c_contiguous
     few.update(np.full(2, 0.03), np.zeros((6, 2)), np.zeros((6, 2)), np.repeat(hover[:, None], 2, axis=1))
     assert [len(k.signatures) for k in kernels] == loaded
+
+
+def test_the_compiled_wrap_angle_is_models_bit_for_bit():
+    rng = np.random.default_rng(7)
+    values = np.r_[rng.normal(scale=4.0, size=5000), rng.uniform(-1e6, 1e6, 1000), np.pi * np.arange(-8, 9),
+                   [0.0, -0.0, 1e-300, -1e-300, np.nextafter(np.pi, 0), np.nextafter(-np.pi, 0), 1e300, np.inf,
+                    np.nan]]
+    compiled = np.array([ekf_kernels.wrap_angle(v) for v in values.tolist()])
+    np.testing.assert_array_equal(compiled, [wrap_angle(v) for v in values.tolist()])  # Python floats
+    with np.errstate(invalid="ignore"):  # inf and nan give nan
+        np.testing.assert_array_equal(compiled, wrap_angle(values))  # numpy's remainder, as on lanes

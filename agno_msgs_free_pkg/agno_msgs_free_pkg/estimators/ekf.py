@@ -45,12 +45,12 @@ Update
 Output: [w[:3], Theta^-T w[3:]] = [f_ex world (N), M_body (N m)] at the estimated attitude.
 
 Implementation
-    The model, its Jacobian and the Taylor step (ekf_kernels.taylor: scalar closed forms per lane), the
-    18x18 covariance step (Phi, predict, solve, Joseph: ekf_kernels.predict_correct) and the output
-    (ekf_kernels.wrench_output) are compiled kernels (numba) that loop over B lanes; one filter is B = 1, and
-    on lanes (B runs, lanes.py) x is (18, B) and P a (B, 18, 18) stack. A lane's bits do not depend on B.
-    test_ekf checks the kernels against a dense matrix reference built on model.py. They (and numba, ~1 s
-    to import) load when the first EKF is built, not with the registry.
+    An update is one compiled kernel (numba), ekf_kernels.update: the model, its Jacobian and the Taylor
+    step (ekf_kernels.taylor: scalar closed forms per lane), the 18x18 covariance step (Phi, predict, solve,
+    Joseph: ekf_kernels.predict_correct) and the output (ekf_kernels.wrench_output), looping over B lanes.
+    One filter is B = 1; on lanes (B runs, lanes.py) x is (18, B) and P a (B, 18, 18) stack. A lane's bits
+    do not depend on B. test_ekf checks the kernels against a dense matrix reference built on model.py. They
+    (and numba) load when the first EKF is built, not with the registry.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ import numpy as np
 
 from .. import lanes
 from ..bounds import Bound
-from ..model import VehicleParams, wrap_angle
+from ..model import VehicleParams
 from .base import check_sample, sample_time
 
 Variances = float | tuple[float, ...]
@@ -133,7 +133,7 @@ def _body(params: VehicleParams) -> np.ndarray:
 
 def _lanes_of(values) -> np.ndarray:
     """Lane values (floats, or (B,) arrays) as the kernels' C-contiguous (n, B) array; B = 1 for floats."""
-    return np.ascontiguousarray(np.reshape(lanes.stack(values), (len(values), -1)))
+    return lanes.stack(values).reshape(len(values), -1)
 
 
 def acceleration_jacobian(x: np.ndarray, u: np.ndarray, params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
@@ -201,21 +201,16 @@ class ExtendedKalmanFilter:
             self._p = np.broadcast_to(self._constants.p0, (*np.shape(t), 18, 18)).copy()
             return np.zeros((6, *np.shape(t)))
         one = self._x.ndim == 1
-        kernels, dts = self._kernels, _dt_stack(dt)
+        c = self._constants
         # C order for every array: the kernels were loaded for it (lanes.gather's fancy indexing gives F order).
-        x, f_jac = kernels.taylor(np.ascontiguousarray(self._x[:, None] if one else self._x), _lanes_of(u), dts,
-                                  self._constants.body, _F_INDEX)
-        innovation = _lanes_of(eta + eta_dot) - x[:12]
-        innovation[3:6] = wrap_angle(innovation[3:6])
-        p, dx_nis = kernels.predict_correct(np.ascontiguousarray(self._p[None] if one else self._p), f_jac, dts,
-                                            self._constants.q, self._constants.r, np.ascontiguousarray(innovation.T))
-        x += dx_nis[:, :18].T
-        x[3:6] = wrap_angle(x[3:6])
-        wrench = kernels.wrench_output(x)
+        x, p, nis, wrench = self._kernels.update(
+            np.ascontiguousarray(self._x[:, None] if one else self._x),
+            np.ascontiguousarray(self._p[None] if one else self._p), _lanes_of(u), _lanes_of(eta + eta_dot),
+            _dt_stack(dt), c.body, _F_INDEX, c.q, c.r)
         if one:
-            self._x, self._p, self._nis = x[:, 0], p[0], float(dx_nis[0, 18])
+            self._x, self._p, self._nis = x[:, 0], p[0], float(nis[0])
             return wrench[:, 0]
-        self._x, self._p, self._nis = x, p, dx_nis[:, 18]
+        self._x, self._p, self._nis = x, p, nis
         return wrench
 
     def diagnostics(self) -> dict[str, float]:

@@ -366,11 +366,38 @@ def predict_correct(p: np.ndarray, f: np.ndarray, dt: np.ndarray, q: np.ndarray,
     return p_plus, dx_nis
 
 
+@numba.njit(**_JIT)
+def wrap_angle(a: float) -> float:
+    """model.wrap_angle: a (rad) wrapped to (-pi, pi], with Python's float modulo."""
+    return math.pi - (math.pi - a) % (2 * math.pi)
+
+
+@numba.njit(**_JIT)
+def update(x: np.ndarray, p: np.ndarray, u: np.ndarray, z: np.ndarray, dt: np.ndarray, body: np.ndarray,
+           f_index: np.ndarray, q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One EKF update per lane (ekf.py's docstring): (x+ (18, B), P+ (B, 18, 18), NIS (B,), the output (6, B)) from
+    x (18, B), P (B, 18, 18), u (4, B) held over dt (B,) s and the measurement z = [eta, eta_dot] (12, B); angle
+    innovations and estimated angles wrapped to (-pi, pi]."""
+    x_next, f = taylor(x, u, dt, body, f_index)
+    lanes = x.shape[1]
+    innovation = np.empty((lanes, 12))
+    for b in range(lanes):
+        for i in range(12):
+            innovation[b, i] = z[i, b] - x_next[i, b]
+        for i in range(3, 6):
+            innovation[b, i] = wrap_angle(innovation[b, i])
+    p_plus, dx_nis = predict_correct(p, f, dt, q, r, innovation)
+    for b in range(lanes):
+        for i in range(18):
+            x_next[i, b] += dx_nis[b, i]
+        for i in range(3, 6):
+            x_next[i, b] = wrap_angle(x_next[i, b])
+    return x_next, p_plus, dx_nis[:, 18].copy(), wrench_output(x_next)
+
+
 def warm_up(f_index: np.ndarray) -> None:
     """Load (or, the first time, compile) every kernel for the argument types ekf.py passes, on one dummy lane."""
     x, u, dt, body = np.zeros((18, 1)), np.zeros((4, 1)), np.full(1, 0.01), np.ones(5)
-    x_next, f = taylor(x, u, dt, body, f_index)
-    predict_correct(np.eye(18)[None], f, dt, np.ones(18), np.ones(12), np.zeros((1, 12)))
-    wrench_output(x_next)
+    update(x, np.eye(18)[None], u, np.zeros((12, 1)), dt, body, f_index, np.ones(18), np.ones(12))
     acceleration(x, u, body)
-    transition(f, dt)
+    transition(taylor(x, u, dt, body, f_index)[1], dt)
