@@ -1,7 +1,8 @@
 """Integrated rigid-body plant (paper eq. 5) with rotor saturation and the component view (eqs. 2-4).
 
 State: position p and velocity v (world ENU, m, m/s), attitude quaternion q (body FLU -> world, [w, x, y, z]),
-body rate omega (rad/s). Integration: classical RK4 with ``substeps`` per call, commands held constant.
+body rate omega (rad/s). Integration: classical RK4 with ``substeps`` per call, commands held constant, compiled
+(plant_kernels, numba; loaded when the first plant is built).
 
 What the plant may do that the flight stack does not know (model mismatch, each off by default): a rigid body other
 than the model's (pass it as ``params`` with the nominal actuators), a CoM away from the point the actuators' [T, tau]
@@ -14,6 +15,7 @@ scalar of the equations is then a (B,) array, one entry per run.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -245,15 +247,26 @@ class PlantState:
         return np.concatenate([self.velocity, body_rates_to_euler_rates(xi, lanes.rows(self.body_rate))])
 
 
-def _body_z_and_torque(qw: LaneValue, qx: LaneValue, qy: LaneValue, qz: LaneValue, mx: LaneValue, my: LaneValue,
-                       mz: LaneValue) -> tuple[LaneValue, ...]:
-    """(R e3, R^T m) for the unit quaternion q (body -> world) and a world torque m: body z in world and the torque
-    in body axes, in scalars (the plant's RK4 calls it 4 times per substep)."""
-    zx, zy, zz = 2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)
-    r00, r01 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz)
-    r10, r11 = 2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz)
-    r20, r21 = 2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx)
-    return zx, zy, zz, r00 * mx + r10 * my + r20 * mz, r01 * mx + r11 * my + r21 * mz, zx * mx + zy * my + zz * mz
+@functools.cache
+def _kernels():
+    """The compiled RK4 (plant_kernels), imported and loaded when the first plant is built (numba's import ~0.4 s,
+    the cached machine code ~0.3 s; compiling it on a fresh install ~5 s)."""
+    from . import plant_kernels
+    plant_kernels.warm_up()
+    return plant_kernels
+
+
+def _stacked(values) -> np.ndarray:
+    """Lane values (an (n,) or (n, B) array, or a list of floats and (B,) arrays) as the kernels' C-contiguous
+    (n, B) array."""
+    if type(values) is np.ndarray:
+        return np.ascontiguousarray(values.reshape(len(values), -1), dtype=float)
+    return lanes.stack(values).reshape(len(values), -1)
+
+
+def _unstacked(array: np.ndarray, like) -> list:
+    """The kernels' (n, B) result as n lane values: floats for one run (``like`` a float), else (B,) arrays."""
+    return array[:, 0].tolist() if not lanes.is_lanes(like) else list(array)
 
 
 def _rigid_body(params) -> tuple[float, ...]:
@@ -295,10 +308,11 @@ class RigidBodyPlant:
             self.actuators = CarrierActuators(params) if actuators is None else actuators
             self.rotors = None if rotor_errors is None else ImperfectRotors(self.actuators, rotor_errors)
             self._ops = lanes.floats  # picked once: per call, each type check costs what a float op does
-            self._constants = _rigid_body(params)
+            self._constants = np.array(_rigid_body(params))[:, None]  # (5, 1): the kernels' one lane
             self.state = state if state is not None else PlantState.at_rest()
         if isinstance(self.actuators, CarrierActuators):  # the carrier's rotors and allocator (component view)
             self.limits, self.allocator = self.actuators.limits, self.actuators.allocator
+        self._kernels = _kernels()
         self.time = 0.0
 
     def _lanes(self, bodies, state, actuators, com_offsets, rotor_errors) -> None:
@@ -320,29 +334,14 @@ class RigidBodyPlant:
         if erring.any() and not erring.all():
             self._erring = erring
         self._ops = lanes
-        self._constants = tuple(np.array(c) for c in zip(*map(_rigid_body, bodies)))
+        self._constants = np.array([_rigid_body(body) for body in bodies]).T.copy()  # (5, B)
         self.state = PlantState.from_list([np.full(count, v) for v in PlantState.at_rest().as_list()])
 
-    def derivative(self, x: list, u: list, wrench_world) -> list:
+    def derivative(self, x, u, wrench_world) -> list:
         """d/dt of the flat state [p, v, q, omega] (13 lane values) under total u = [T, tau_body] and the world
-        wrench [f, torque] (N, N m). Written in scalars: it runs 4 times per RK4 substep."""
-        m, g, ia, ib, ic = self._constants
-        qw, qx, qy, qz = x[6:10]
-        norm = 1.0 / self._ops.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        qw, qx, qy, qz = qw * norm, qx * norm, qy * norm, qz * norm
-        p_, q_, r_ = x[10:13]
-        fx, fy, fz, mx, my, mz = wrench_world
-        thrust = u[0]
-        zx, zy, zz, bx, by, bz = _body_z_and_torque(qw, qx, qy, qz, mx, my, mz)
-        return [
-            x[3], x[4], x[5],
-            (thrust * zx + fx) / m, (thrust * zy + fy) / m, (thrust * zz + fz) / m - g,
-            0.5 * (-qx * p_ - qy * q_ - qz * r_), 0.5 * (qw * p_ + qy * r_ - qz * q_),
-            0.5 * (qw * q_ - qx * r_ + qz * p_), 0.5 * (qw * r_ + qx * q_ - qy * p_),
-            (u[1] + bx - (ic - ib) * q_ * r_) / ia,
-            (u[2] + by - (ia - ic) * r_ * p_) / ib,
-            (u[3] + bz - (ib - ia) * p_ * q_) / ic,
-        ]
+        wrench [f, torque] (N, N m) (plant_kernels.derivative)."""
+        return _unstacked(self._kernels.derivative(_stacked(x), _stacked(u), _stacked(wrench_world),
+                                                   self._constants), x[0])
 
     def step(self, u_q: np.ndarray, dt: float, human: HumanWrench = no_push) -> np.ndarray:
         """Advance by dt (s) under the actuator commands u_q (the carrier: per-UAV, eq. 7); returns the total
@@ -361,18 +360,13 @@ class RigidBodyPlant:
             uf = [uf[0], ops.where(moved, uf[1] - cy * uf[0], uf[1]), ops.where(moved, uf[2] + cx * uf[0], uf[2]),
                   uf[3]]
         h = dt / self.substeps
-        half, sixth = h / 2, h / 6
-        x, t = self.state.as_list(), self.time
-        w_next = ops.rows(human(t))
+        t = self.time
+        wrenches = [_stacked(human(t))]  # at t, t + h/2, t + h, ... (the RK4's stages)
         for _ in range(self.substeps):
-            w0, wh, w_next = w_next, ops.rows(human(t + half)), ops.rows(human(t + h))
-            k1 = self.derivative(x, uf, w0)
-            k2 = self.derivative([a + half * b for a, b in zip(x, k1)], uf, wh)
-            k3 = self.derivative([a + half * b for a, b in zip(x, k2)], uf, wh)
-            k4 = self.derivative([a + h * b for a, b in zip(x, k3)], uf, w_next)
-            x = [a + sixth * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+            wrenches += [_stacked(human(t + h / 2)), _stacked(human(t + h))]
             t += h
-        self.state = PlantState.from_list(x)
+        x = self._kernels.rk4(_stacked(self.state.as_vector()), _stacked(uf), np.stack(wrenches), self._constants, h)
+        self.state = PlantState.from_list(_unstacked(x, self.state.position[0]))
         self.time = t
         return u
 
@@ -380,7 +374,8 @@ class RigidBodyPlant:
         """[f_ex world (N), M_ex body (N m)] acting now: the quantities of eq. 5."""
         rows = self._ops.rows
         fx, fy, fz, mx, my, mz = rows(human(self.time))
-        return lanes.stack([fx, fy, fz, *_body_z_and_torque(*rows(self.state.quaternion), mx, my, mz)[3:]])
+        body = _unstacked(self._kernels.body_torque(_stacked(self.state.quaternion), _stacked([mx, my, mz])), fx)
+        return lanes.stack([fx, fy, fz, *body])
 
     def attachment_wrenches(self, u_q: np.ndarray, human: HumanWrench = no_push) -> np.ndarray:
         """Forces f_j (world, N) and torques mu_j (body, N m) each quadrotor exerts on the beam (eq. 3),
