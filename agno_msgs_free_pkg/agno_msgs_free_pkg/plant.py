@@ -249,8 +249,8 @@ class PlantState:
 
 @functools.cache
 def _kernels():
-    """The compiled RK4 (plant_kernels), imported and loaded when the first plant is built (numba's import ~0.4 s,
-    the cached machine code ~0.3 s; compiling it on a fresh install ~5 s)."""
+    """The compiled RK4 (plant_kernels), imported and loaded when the first plant is built: ~1 s with numba's import
+    and its cached machine code, ~9 s on a fresh install, which compiles it first."""
     from . import plant_kernels
     plant_kernels.warm_up()
     return plant_kernels
