@@ -148,6 +148,15 @@ def of(*values) -> ModuleType:
     return _THIS if is_lanes(*values) else floats
 
 
+def columns(values) -> np.ndarray:
+    """A vector's lane values as one C-contiguous float (n, B) array, B = 1 for one run (the compiled kernels'
+    layout): from an (n,) or (n, B) array, or a list of floats and (B,) arrays. :func:`rows` of it, or of its
+    column 0 for one run, gives the lane values back."""
+    if type(values) is _ARRAY:
+        return np.ascontiguousarray(values.reshape(len(values), -1), dtype=float)
+    return stack(values).reshape(len(values), -1)
+
+
 def rows(v) -> list:
     """The n lane values of a vector: an (n,) array -> n floats, an (n, B) array -> n (B,) arrays, a list as is."""
     if type(v) is _ARRAY:
@@ -221,7 +230,9 @@ def gather(obj, index: np.ndarray, count: int):
     return sub
 
 
-def _scatter(index: np.ndarray, count: int, new, old):
+def put(index: np.ndarray, count: int, new, old):
+    """``old`` (a state entry of ``count`` lanes, or one value for all) with the lanes ``index`` replaced by ``new``
+    (their values, in that order), as a new array; lists and tuples entry by entry. An unchanged float stays one."""
     if type(new) is _ARRAY or type(old) is _ARRAY or (isinstance(new, float | int) and isinstance(old, float | int)):
         if type(new) is not _ARRAY and type(old) is not _ARRAY and new == old:
             return old  # a lane value the same in every lane (a float) that the step left alone
@@ -236,10 +247,10 @@ def _scatter(index: np.ndarray, count: int, new, old):
             full[..., index] = new
         return full
     if type(new) in (list, tuple) and type(old) in (list, tuple) and len(new) == len(old):
-        return type(new)(_scatter(index, count, a, b) for a, b in zip(new, old))
+        return type(new)(put(index, count, a, b) for a, b in zip(new, old))
     if new is old or new == old:
         return old
-    raise TypeError(f"lanes.scatter: cannot put {type(new).__name__} back into {type(old).__name__} per lane")
+    raise TypeError(f"lanes.put: cannot put {type(new).__name__} into {type(old).__name__} per lane")
 
 
 def scatter(obj, sub, index: np.ndarray, count: int) -> None:
@@ -247,7 +258,7 @@ def scatter(obj, sub, index: np.ndarray, count: int) -> None:
     ``obj`` (``count`` lanes, each array attribute a new array); the other lanes keep theirs."""
     state = vars(obj)
     for key, new in vars(sub).items():
-        state[key] = _scatter(index, count, new, state[key])
+        state[key] = put(index, count, new, state[key])
 
 
 _THIS = sys.modules[__name__]

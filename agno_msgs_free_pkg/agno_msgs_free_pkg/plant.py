@@ -256,19 +256,6 @@ def _kernels():
     return plant_kernels
 
 
-def _stacked(values) -> np.ndarray:
-    """Lane values (an (n,) or (n, B) array, or a list of floats and (B,) arrays) as the kernels' C-contiguous
-    (n, B) array."""
-    if type(values) is np.ndarray:
-        return np.ascontiguousarray(values.reshape(len(values), -1), dtype=float)
-    return lanes.stack(values).reshape(len(values), -1)
-
-
-def _unstacked(array: np.ndarray, like) -> list:
-    """The kernels' (n, B) result as n lane values: floats for one run (``like`` a float), else (B,) arrays."""
-    return array[:, 0].tolist() if not lanes.is_lanes(like) else list(array)
-
-
 def _rigid_body(params) -> tuple[float, ...]:
     """(mass, g, Ixx, Iyy, Izz) of a rigid body: the constants of eq. 5."""
     return (float(params.mass), float(params.g), *(float(i) for i in params.inertia))
@@ -340,8 +327,8 @@ class RigidBodyPlant:
     def derivative(self, x, u, wrench_world) -> list:
         """d/dt of the flat state [p, v, q, omega] (13 lane values) under total u = [T, tau_body] and the world
         wrench [f, torque] (N, N m) (plant_kernels.derivative)."""
-        return _unstacked(self._kernels.derivative(_stacked(x), _stacked(u), _stacked(wrench_world),
-                                                   self._constants), x[0])
+        d = self._kernels.derivative(lanes.columns(x), lanes.columns(u), lanes.columns(wrench_world), self._constants)
+        return lanes.rows(d if lanes.is_lanes(x[0]) else d[:, 0])
 
     def step(self, u_q: np.ndarray, dt: float, human: HumanWrench = no_push) -> np.ndarray:
         """Advance by dt (s) under the actuator commands u_q (the carrier: per-UAV, eq. 7); returns the total
@@ -361,12 +348,13 @@ class RigidBodyPlant:
                   uf[3]]
         h = dt / self.substeps
         t = self.time
-        wrenches = [_stacked(human(t))]  # at t, t + h/2, t + h, ... (the RK4's stages)
+        wrenches = [lanes.columns(human(t))]  # at t, t + h/2, t + h, ... (the RK4's stages)
         for _ in range(self.substeps):
-            wrenches += [_stacked(human(t + h / 2)), _stacked(human(t + h))]
+            wrenches += [lanes.columns(human(t + h / 2)), lanes.columns(human(t + h))]
             t += h
-        x = self._kernels.rk4(_stacked(self.state.as_vector()), _stacked(uf), np.stack(wrenches), self._constants, h)
-        self.state = PlantState.from_list(_unstacked(x, self.state.position[0]))
+        x = self._kernels.rk4(lanes.columns(self.state.as_vector()), lanes.columns(uf), np.stack(wrenches),
+                              self._constants, h)
+        self.state = PlantState.from_list(ops.rows(x if ops is lanes else x[:, 0]))
         self.time = t
         return u
 
@@ -374,8 +362,8 @@ class RigidBodyPlant:
         """[f_ex world (N), M_ex body (N m)] acting now: the quantities of eq. 5."""
         rows = self._ops.rows
         fx, fy, fz, mx, my, mz = rows(human(self.time))
-        body = _unstacked(self._kernels.body_torque(_stacked(self.state.quaternion), _stacked([mx, my, mz])), fx)
-        return lanes.stack([fx, fy, fz, *body])
+        body = self._kernels.body_torque(lanes.columns(self.state.quaternion), lanes.columns([mx, my, mz]))
+        return lanes.stack([fx, fy, fz, *rows(body if self._ops is lanes else body[:, 0])])
 
     def attachment_wrenches(self, u_q: np.ndarray, human: HumanWrench = no_push) -> np.ndarray:
         """Forces f_j (world, N) and torques mu_j (body, N m) each quadrotor exerts on the beam (eq. 3),

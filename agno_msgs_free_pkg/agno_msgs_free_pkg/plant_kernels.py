@@ -97,9 +97,9 @@ def rk4(x: np.ndarray, u: np.ndarray, wrenches: np.ndarray, body: np.ndarray, h:
 
 
 def warm_up() -> None:
-    """Load (or, the first time, compile) the kernels for the argument types plant.py passes, on one dummy lane."""
-    x, u, w, body = np.zeros((13, 1)), np.zeros((4, 1)), np.zeros((6, 1)), np.ones((5, 1))
+    """Load (or, the first time, compile) the kernels a plant's step and true_wrench call, for the argument types
+    plant.py passes, on one dummy lane (derivative, for the component view, loads when first called)."""
+    x, body = np.zeros((13, 1)), np.ones((5, 1))
     x[6] = 1.0
-    rk4(x, u, np.zeros((5, 6, 1)), body, 0.005)
-    derivative(x, u, w, body)
-    body_torque(x[6:10].copy(), w[3:].copy())
+    rk4(x, np.zeros((4, 1)), np.zeros((5, 6, 1)), body, 0.005)
+    body_torque(x[6:10].copy(), np.zeros((3, 1)))

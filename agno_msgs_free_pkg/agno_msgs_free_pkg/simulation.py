@@ -348,14 +348,10 @@ def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -
             outputs = step_consumers(subs, t_j[index], eta_j[:, index], eta_dot_j[:, index], u_j[:, index])
             for c, sub in zip(consumers, subs):
                 lanes.scatter(c, sub, index, count)
-
-            def spread(value: np.ndarray) -> np.ndarray:  # the other lanes: zeros, which show() passes over
-                full = np.zeros((*value.shape[:-1], count))
-                full[..., index] = value
-                return full
-
-            return {"estimates": {name: spread(v) for name, v in outputs["estimates"].items()},
-                    "ref": [spread(v) for v in outputs["ref"]], "u_q": spread(outputs["u_q"])}
+            # The other lanes: zeros, which show() passes over.
+            return {"estimates": {name: lanes.put(index, count, v, 0.0) for name, v in outputs["estimates"].items()},
+                    "ref": lanes.put(index, count, outputs["ref"], [0.0] * 3),
+                    "u_q": lanes.put(index, count, outputs["u_q"], 0.0)}
         partial = len(index) < count
         before = [lanes.snapshot(c) for c in consumers] if partial else None
         outputs = step_consumers(consumers, t_j, eta_j, eta_dot_j, u_j)

@@ -131,15 +131,10 @@ def _body(params: VehicleParams) -> np.ndarray:
     return np.array([params.mass, params.g, *params.inertia], dtype=float)
 
 
-def _lanes_of(values) -> np.ndarray:
-    """Lane values (floats, or (B,) arrays) as the kernels' C-contiguous (n, B) array; B = 1 for floats."""
-    return lanes.stack(values).reshape(len(values), -1)
-
-
 def acceleration_jacobian(x: np.ndarray, u: np.ndarray, params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     """eta_dd = M^-1 (w - C eta_dot - G - A u) at the filter state x (18,) and input u (4,), and its
     analytic Jacobian d(eta_dd)/dx (6, 18) (ekf_kernels.acceleration)."""
-    acc, values = _kernels().acceleration(_lanes_of(x), _lanes_of(u), _body(params))
+    acc, values = _kernels().acceleration(lanes.columns(x), lanes.columns(u), _body(params))
     jac = np.zeros((6, 18))
     jac[_JAC_ROWS, _JAC_COLS] = values[:, 0]
     jac[range(3), range(12, 15)] = 1.0 / params.mass
@@ -154,9 +149,9 @@ def _dt_stack(dt) -> np.ndarray:
 def taylor_step(x: np.ndarray, u: np.ndarray, dt: float, params: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     """(x+, Phi): the second-order Taylor step of the module docstring over dt with u held (ekf_kernels.taylor);
     Phi = 1 + F (dt 1 + dt^2/2 F) is the kernels' (ekf_kernels.transition)."""
-    kernels = _kernels()
-    x_next, f_jac = kernels.taylor(_lanes_of(x), _lanes_of(u), _dt_stack(dt), _body(params), _F_INDEX)
-    return x_next[:, 0], kernels.transition(f_jac, _dt_stack(dt))[0]
+    kernels, dts = _kernels(), _dt_stack(dt)
+    x_next, f_jac = kernels.taylor(lanes.columns(x), lanes.columns(u), dts, _body(params), _F_INDEX)
+    return x_next[:, 0], kernels.transition(f_jac, dts)[0]
 
 
 class _Constants:
@@ -205,7 +200,7 @@ class ExtendedKalmanFilter:
         # C order for every array: the kernels were loaded for it (lanes.gather's fancy indexing gives F order).
         x, p, nis, wrench = self._kernels.update(
             np.ascontiguousarray(self._x[:, None] if one else self._x),
-            np.ascontiguousarray(self._p[None] if one else self._p), _lanes_of(u), _lanes_of(eta + eta_dot),
+            np.ascontiguousarray(self._p[None] if one else self._p), lanes.columns(u), lanes.columns(eta + eta_dot),
             _dt_stack(dt), c.body, _F_INDEX, c.q, c.r)
         if one:
             self._x, self._p, self._nis = x[:, 0], p[0], float(nis[0])

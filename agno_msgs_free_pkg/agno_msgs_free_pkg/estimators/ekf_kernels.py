@@ -396,8 +396,7 @@ def update(x: np.ndarray, p: np.ndarray, u: np.ndarray, z: np.ndarray, dt: np.nd
 
 
 def warm_up(f_index: np.ndarray) -> None:
-    """Load (or, the first time, compile) every kernel for the argument types ekf.py passes, on one dummy lane."""
-    x, u, dt, body = np.zeros((18, 1)), np.zeros((4, 1)), np.full(1, 0.01), np.ones(5)
-    update(x, np.eye(18)[None], u, np.zeros((12, 1)), dt, body, f_index, np.ones(18), np.ones(12))
-    acceleration(x, u, body)
-    transition(taylor(x, u, dt, body, f_index)[1], dt)
+    """Load (or, the first time, compile) :func:`update`, the kernel a filter calls, for the argument types ekf.py
+    passes, on one dummy lane (acceleration and transition, for analysis and tests, load when first called)."""
+    update(np.zeros((18, 1)), np.eye(18)[None], np.zeros((4, 1)), np.zeros((12, 1)), np.full(1, 0.01), np.ones(5),
+           f_index, np.ones(18), np.ones(12))
