@@ -1,12 +1,12 @@
 """The one main() runner of every agno node process, and the one error boundary of every node's callbacks.
 
 rclpy.init, build the node, spin until Ctrl-C / SIGTERM / external shutdown (or until ``done()``), clean up.
-Exit status 0 (also when a signal arrives during start-up), 2 if the node refused its start-up parameters
-(the ParameterTable's reason is printed) or rcl refused the command line, e.g. an unreadable or malformed
-``--params-file`` (rcl's reason, which names the file and line, is printed without a traceback). Start-up is
-building the node; once it spins, nothing stops it but a signal or ``done()``: an exception while spinning
-(every node callback is already guarded by :class:`GuardedNode`, so only the executor's own) is logged,
-throttled, and the spin goes on.
+Exit status 0 (also when a signal arrives during start-up: the node is built, then stops at once), 2 if the node
+refused its start-up parameters (the ParameterTable's reason is printed) or rcl refused the command line, e.g. an
+unreadable or malformed ``--params-file`` (rcl's reason, which names the file and line, is printed without a
+traceback). Start-up is building the node; once it spins, nothing stops it but a signal or ``done()``: an exception
+while spinning (every node callback is already guarded by :class:`GuardedNode`, so only the executor's own) is
+logged, throttled, and the spin goes on.
 
 Executor: rclpy's SingleThreadedExecutor by default; ``AGNO_EXECUTOR=events`` (agno-launch's default) selects
 rclpy's experimental EventsExecutor, whose C++ event queue is about twice as fast here (the lockstep loop is a chain
@@ -20,7 +20,9 @@ from __future__ import annotations
 import functools
 import os
 import re
+import signal
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable
@@ -265,50 +267,51 @@ def make_executor(context=None) -> Executor:
 
 
 def run(make_node: Callable[[], Node], args: list[str] | None = None, name: str = "node",
-        done: Callable[[Node], bool] | None = None, finish: Callable[[Node], None] | None = None) -> int:
-    """Run one node; ``done(node)`` ends the spin early (checked every 0.1 s), then ``finish(node)`` runs."""
+        done: Callable[[Node], bool] | None = None, finish: Callable[[Node, Executor], None] | None = None) -> int:
+    """Run one node until SIGINT/SIGTERM, an external shutdown or ``done(node)`` (checked every 0.1 s), then
+    ``finish(node, executor)`` (while the context is still up, e.g. to close a bag or flush), then tear down."""
+    # Our own handlers, not rclpy's: rclpy's run in a C++ thread that triggers guard conditions and shuts the
+    # context down while this thread tears the executor down, a race that crashed (SIGSEGV) 2 of 60 admittance
+    # SIGINT stops here. A Python handler runs in this thread between spins, so the teardown never races it.
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        rclpy.init(args=args)  # installs rclpy's SIGINT/SIGTERM handlers: they shut the context down
-    except _rclpy.RCLError as err:
-        # Drop rcl's C source locations (", at /project/src/parse.c:782"): file and line of the YAML remain.
-        print(f"{name}: cannot start: {re.sub(r', at [^,]+:[0-9]+', '', str(err)).strip()}", file=sys.stderr)
-        return 2
-    executor = node = None
-    status = 0
-    try:
-        executor = make_executor()
         try:
-            node = make_node()
-        except ValueError as err:
-            if rclpy.ok():  # else a signal shut the context down mid-way: a clean stop
-                print(f"{name}: {err}{_params_files(args)}", file=sys.stderr)
-                status = 2
-            return status
-        executor.add_node(node)
-        last_logged = -float("inf")
-        # spin_once in a loop, not spin(): the EventsExecutor's spin() does not return when a signal shuts
-        # the context down.
-        while rclpy.ok() and not (done is not None and done(node)):
+            rclpy.init(args=args, signal_handler_options=rclpy.SignalHandlerOptions.NO)
+        except _rclpy.RCLError as err:
+            # Drop rcl's C source locations (", at /project/src/parse.c:782"): file and line of the YAML remain.
+            print(f"{name}: cannot start: {re.sub(r', at [^,]+:[0-9]+', '', str(err)).strip()}", file=sys.stderr)
+            return 2
+        executor = node = None
+        try:
+            executor = make_executor()
             try:
-                executor.spin_once(timeout_sec=0.1)
-            except (KeyboardInterrupt, ExternalShutdownException):
-                raise
-            except Exception as err:  # running: log and go on (the callbacks are guarded already)
-                if rclpy.ok() and time.monotonic() - last_logged >= ERROR_LOG_THROTTLE:
-                    last_logged = time.monotonic()
-                    detail = "".join(traceback.format_exception(err))
-                    print(f"{name}: error while spinning (the node goes on): {detail}", file=sys.stderr)
-        if rclpy.ok() and finish is not None:
-            finish(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # else the context was shut down (a signal) mid-way: a clean stop
+                node = make_node()
+            except ValueError as err:
+                print(f"{name}: {err}{_params_files(args)}", file=sys.stderr)
+                return 2
+            executor.add_node(node)
+            last_logged = -float("inf")
+            # spin_once in a loop, not spin(): the EventsExecutor's spin() does not return when the context shuts
+            # down.
+            while not stop.is_set() and rclpy.ok() and not (done is not None and done(node)):
+                try:
+                    executor.spin_once(timeout_sec=0.1)
+                except ExternalShutdownException:
+                    break
+                except Exception as err:  # running: log and go on (the callbacks are guarded already)
+                    if rclpy.ok() and time.monotonic() - last_logged >= ERROR_LOG_THROTTLE:
+                        last_logged = time.monotonic()
+                        detail = "".join(traceback.format_exception(err))
+                        print(f"{name}: error while spinning (the node goes on): {detail}", file=sys.stderr)
+            if rclpy.ok() and finish is not None:
+                finish(node, executor)
+        finally:
+            teardown(executor, node)
     finally:
-        teardown(executor, node)
-    return status
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
 
 
 def teardown(executor: Executor | None, node: Node | None) -> None:

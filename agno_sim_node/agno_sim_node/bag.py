@@ -32,9 +32,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -295,29 +293,13 @@ def cmd_reindex(args: argparse.Namespace) -> int:
     return 0
 
 
-def _spin(make_node, ros_args: list[str], done, finish) -> int:
-    """rclpy.init with our own SIGINT/SIGTERM handling (the node must get to close its bag), spin until done()
-    or a signal, then finish(node, executor)."""
-    import rclpy
-    from agno_estimator.runtime import teardown
-    from rclpy.executors import SingleThreadedExecutor
+def _spin(command: str, make_node, ros_args: list[str], done, finish) -> int:
+    """Spin the node (agno_estimator's one runner) until done() or a signal, then finish(node, executor): the
+    bag gets closed either way. DDS stays on this machine unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise."""
+    from agno_estimator.runtime import run
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    rclpy.init(args=["agno-bag", *ros_args], signal_handler_options=rclpy.SignalHandlerOptions.NO)
-    node = executor = None
-    try:
-        node = make_node()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and not done(node):
-            executor.spin_once(timeout_sec=0.05)
-        finish(node, executor)
-    finally:
-        teardown(executor, node)
-    return 0
+    return run(make_node, ["agno-bag", *ros_args], f"agno-bag {command}", done, finish)
 
 
 def cmd_record(args: argparse.Namespace, ros_args: list[str]) -> int:
@@ -331,7 +313,7 @@ def cmd_record(args: argparse.Namespace, ros_args: list[str]) -> int:
               + "".join(f"\n  {t}: {n}" for t, n in sorted(counts.items()))
               + f"\nDDS-reported lost: {lost}; failed writes: {failed}", flush=True)
 
-    return _spin(lambda: BagRecorder(args.output, args.topics, all_topics=args.all, storage=args.storage,
+    return _spin("record", lambda: BagRecorder(args.output, args.topics, all_topics=args.all, storage=args.storage,
                                      flush_interval=args.flush_interval), ros_args, lambda node: False, finish)
 
 
@@ -348,7 +330,7 @@ def cmd_play(args: argparse.Namespace, ros_args: list[str]) -> int:
     def finish(node, executor) -> None:
         print(f"agno-bag play: {sum(node.published.values())} messages published, {node.loops} loop(s)", flush=True)
 
-    return _spin(lambda: BagPlayer(args.bag, rate=args.rate, fast=args.fast, loop=args.loop, topics=args.topics,
+    return _spin("play", lambda: BagPlayer(args.bag, rate=args.rate, fast=args.fast, loop=args.loop, topics=args.topics,
                                    remaps=remaps, clock=args.clock, wait_for_subscribers=args.wait_for_subscribers,
                                    delay=args.delay), ros_args, lambda node: node.finished, finish)
 

@@ -406,7 +406,7 @@ class PlantSimNode(GuardedNode):
 
 def main(args: list[str] | None = None) -> int:
     """Run until the scenario is done (exit 0), Ctrl-C / SIGTERM (exit 0) or invalid parameters (exit 2)."""
-    return run(PlantSimNode, args, "plant_sim", done=lambda node: node.finished, finish=lambda node: node.flush())
+    return run(PlantSimNode, args, "plant_sim", done=lambda node: node.finished, finish=lambda node, _: node.flush())
 
 
 if __name__ == "__main__":
