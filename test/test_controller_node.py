@@ -357,7 +357,8 @@ def test_main_shuts_down_cleanly(script, sig):
     if not exe.is_file():
         pytest.skip(f"{exe} missing: pip install --no-build-isolation -e ./agno_controller")
     proc = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(CONFIG / f"{script}.yaml")],
-                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=os.environ.copy())
+                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
+                            env=dict(os.environ, PYTHONFAULTHANDLER="1"))  # a crash prints where it was
     try:
         sel = selectors.DefaultSelector()
         sel.register(proc.stderr, selectors.EVENT_READ)
@@ -370,7 +371,7 @@ def test_main_shuts_down_cleanly(script, sig):
                 lines.append(line)
         assert any("ready" in line for line in lines), lines
         proc.send_signal(sig)
-        assert proc.wait(timeout=8.0) == 0
+        assert proc.wait(timeout=8.0) == 0, proc.stderr.read()
     finally:
         if proc.poll() is None:
             proc.kill()
