@@ -212,18 +212,11 @@ class PlantState:
     def from_vector(cls, x: np.ndarray) -> PlantState:
         return cls(x[0:3].copy(), x[3:6].copy(), x[6:10] / np.linalg.norm(x[6:10]), x[10:13].copy())
 
-    def as_list(self) -> list[LaneValue]:
-        """as_vector() as 13 lane values: Python floats for one run (the plant's RK4 runs on them)."""
-        rows = (lanes if self.position.ndim > 1 else lanes.floats).rows
-        return [*rows(self.position), *rows(self.velocity), *rows(self.quaternion), *rows(self.body_rate)]
-
     @classmethod
-    def from_list(cls, x: list[LaneValue]) -> PlantState:
-        """from_vector() of 13 lane values (the quaternion normalized)."""
-        qw, qx, qy, qz = x[6:10]
-        norm = lanes.of(qw).sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        return cls(np.array(x[0:3]), np.array(x[3:6]), np.array([qw / norm, qx / norm, qy / norm, qz / norm]),
-                   np.array(x[10:13]))
+    def from_columns(cls, x: np.ndarray) -> PlantState:
+        """The state of the flat x (13,) or (13, B) [p, v, q, omega] whose quaternion is normalized already (the
+        RK4's output): views of x, not copies."""
+        return cls(x[0:3], x[3:6], x[6:10], x[10:13])
 
     def measurement(self) -> tuple[np.ndarray, np.ndarray]:
         """(eta(), eta_dot()) with one quaternion -> Euler conversion."""
@@ -301,6 +294,7 @@ class RigidBodyPlant:
             self.limits, self.allocator = self.actuators.limits, self.actuators.allocator
         self._kernels = _kernels()
         self.time = 0.0
+        self._last_push: tuple | None = None  # (human, t, human(t)): see _push
 
     def _lanes(self, bodies, state, actuators, com_offsets, rotor_errors) -> None:
         """The constructor's lanes part (see its docstring): checks the per-lane arguments and sets their state."""
@@ -322,7 +316,7 @@ class RigidBodyPlant:
             self._erring = erring
         self._ops = lanes
         self._constants = np.array([_rigid_body(body) for body in bodies]).T.copy()  # (5, B)
-        self.state = PlantState.from_list([np.full(count, v) for v in PlantState.at_rest().as_list()])
+        self.state = PlantState.from_columns(np.repeat(PlantState.at_rest().as_vector()[:, None], count, axis=1))
 
     def derivative(self, x, u, wrench_world) -> list:
         """d/dt of the flat state [p, v, q, omega] (13 lane values) under total u = [T, tau_body] and the world
@@ -348,20 +342,31 @@ class RigidBodyPlant:
                   uf[3]]
         h = dt / self.substeps
         t = self.time
-        wrenches = [lanes.columns(human(t))]  # at t, t + h/2, t + h, ... (the RK4's stages)
+        times = [t]  # t, t + h/2, t + h, ...: the RK4's stages
         for _ in range(self.substeps):
-            wrenches += [lanes.columns(human(t + h / 2)), lanes.columns(human(t + h))]
+            times += [t + h / 2, t + h]
             t += h
-        x = self._kernels.rk4(lanes.columns(self.state.as_vector()), lanes.columns(uf), np.stack(wrenches),
-                              self._constants, h)
-        self.state = PlantState.from_list(ops.rows(x if ops is lanes else x[:, 0]))
+        wrenches = np.array([self._push(human, s) for s in times], dtype=float).reshape(len(times), 6, -1)
+        x = self._kernels.rk4(lanes.columns(self.state.as_vector()), lanes.columns(uf), wrenches, self._constants, h)
+        self.state = PlantState.from_columns(x if ops is lanes else x[:, 0])
         self.time = t
         return u
+
+    def _push(self, human: HumanWrench, t: float) -> np.ndarray:
+        """human(t) as a float (6,) or (6, B) array. The last one is kept: a step's last stage is the next step's
+        first and true_wrench's time (a push costs ~4 us; human must be a function of t alone, as HumanWrench is)."""
+        last = self._last_push
+        if last is not None and last[1] == t and last[0] == human:
+            return last[2]
+        value = human(t)
+        value = np.asarray(value, dtype=float) if type(value) is np.ndarray else lanes.stack(value)
+        self._last_push = (human, t, value)
+        return value
 
     def true_wrench(self, human: HumanWrench) -> np.ndarray:
         """[f_ex world (N), M_ex body (N m)] acting now: the quantities of eq. 5."""
         rows = self._ops.rows
-        fx, fy, fz, mx, my, mz = rows(human(self.time))
+        fx, fy, fz, mx, my, mz = rows(self._push(human, self.time))
         body = self._kernels.body_torque(lanes.columns(self.state.quaternion), lanes.columns([mx, my, mz]))
         return lanes.stack([fx, fy, fz, *rows(body if self._ops is lanes else body[:, 0])])
 

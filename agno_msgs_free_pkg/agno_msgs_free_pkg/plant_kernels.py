@@ -72,7 +72,8 @@ def derivative(x: np.ndarray, u: np.ndarray, w: np.ndarray, body: np.ndarray) ->
 @numba.njit(**_JIT)
 def rk4(x: np.ndarray, u: np.ndarray, wrenches: np.ndarray, body: np.ndarray, h: float) -> np.ndarray:
     """Classical RK4 of x (13, B) over len(wrenches) // 2 substeps of h s with u (4, B) held; wrenches
-    (2 n + 1, 6, B): the world wrench at t, t + h/2, t + h, t + 3h/2, ... Returns the state (13, B)."""
+    (2 n + 1, 6, B): the world wrench at t, t + h/2, t + h, t + 3h/2, ... Returns the state (13, B), its quaternion
+    normalized."""
     half, sixth = h / 2, h / 6
     out = np.empty(x.shape)
     a, y, k1, k2, k3, k4 = np.empty(13), np.empty(13), np.empty(13), np.empty(13), np.empty(13), np.empty(13)
@@ -92,6 +93,9 @@ def rk4(x: np.ndarray, u: np.ndarray, wrenches: np.ndarray, body: np.ndarray, h:
             _derivative_lane(y, u, wn, body, b, k4)
             for i in range(13):
                 a[i] = a[i] + sixth * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+        norm = math.sqrt(a[6] * a[6] + a[7] * a[7] + a[8] * a[8] + a[9] * a[9])
+        for i in range(6, 10):
+            a[i] = a[i] / norm
         out[:, b] = a
     return out
 

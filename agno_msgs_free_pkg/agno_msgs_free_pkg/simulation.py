@@ -175,7 +175,7 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
     steps = int(round(scenario.duration / dt)) + 1
     cols = {key: np.zeros((steps, width)) for key, width in
             (("eta", 6), ("eta_dot", 6), ("eta_meas", 6), ("eta_dot_meas", 6), ("u", 4), ("reference", 6),
-             ("truth", 6), ("truth_world", 4))}
+             ("truth", 6))}
     est = {name: np.zeros((steps, 6)) for name in names}
     stamps = np.full(steps, np.nan)
     cost = dict.fromkeys(names, 0.0)
@@ -190,7 +190,7 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
         eta, eta_dot, eta_m, eta_dot_m = loop.measure()
         truth = plant.true_wrench(scenario.wrench)
         for key, value in (("eta", eta), ("eta_dot", eta_dot), ("eta_meas", eta_m), ("eta_dot_meas", eta_dot_m),
-                           ("u", u), ("truth", truth), ("truth_world", world_channels(truth, eta[3:]))):
+                           ("u", u), ("truth", truth)):
             cols[key][k] = value
         for j in [k] if pipeline is None else pipeline.arrived(k):
             t_j, eta_j, eta_dot_j = j * dt, cols["eta_meas"][j], cols["eta_dot_meas"][j]
@@ -222,9 +222,10 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
                                  f"{k * dt:.2f} s (limit {MAX_TILT:g} rad)")
     if links is not None:
         cost = {name: node.seconds for name, node in links.nodes.items()}
-    # World-frame estimates use the measured attitude: that is all an estimator (or a ROS node) knows.
-    world = {name: np.array([world_channels(e, x) for e, x in zip(est[name], cols["eta_meas"][:, 3:])])
-             for name in names}
+    # Every step at once, as lanes (the same bits per step). World-frame estimates use the measured attitude: that
+    # is all an estimator (or a ROS node) knows.
+    cols["truth_world"] = world_channels(cols["truth"].T, cols["eta"][:, 3:].T).T
+    world = {name: world_channels(est[name].T, cols["eta_meas"][:, 3:].T).T for name in names}
     return SimulationLog(scenario.name, driver, np.arange(steps) * dt, estimates=est, estimates_world=world,
                          us_per_step={name: 1e6 * c / steps for name, c in cost.items()},
                          phases=scenario.phases, **cols, odometry_stamp=stamps,
