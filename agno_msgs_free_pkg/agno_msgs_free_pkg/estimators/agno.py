@@ -24,10 +24,16 @@ Gain policies
 * ``output_filter=(w_f1..w_f6)``: a first-order low-pass (rad/s) on the generalized estimate. It makes
   the map from velocity noise to the estimate strictly proper (the observer alone passes noise
   through K with no roll-off); 0 turns a channel's filter off.
+
+Implementation
+    An update is one compiled kernel (numba), agno_kernels.update, for every form and for B lanes (one observer is
+    B = 1; a lane's bits do not depend on B); the settings become agno_kernels.constants. It (and numba) loads when
+    the first observer is built, not with the registry.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -79,12 +85,35 @@ class AgnoConfig:
                 raise ValueError(f"AgnoConfig: damping needs a bandwidth, got damping={self.damping} without one")
 
 
+@functools.cache
+def _kernels():
+    """The compiled update (agno_kernels), imported and loaded when the first observer is built: before a node
+    subscribes, so that no sample waits on it, and not by a process that builds none (numba's import ~0.6 s, loading
+    the cached machine code ~0.5 s, ~0.02 s after the EKF's, compiling it on a fresh install ~4.5 s)."""
+    from . import agno_kernels
+    agno_kernels.warm_up(agno_kernels.constants(VehicleParams(), AgnoConfig()))
+    return agno_kernels
+
+
+class _Constants:
+    """The kernels' settings of a rigid body and an AgnoConfig (agno_kernels.constants), and the bandwidth form's
+    diagnostics (None in the paper form): constants in one object, which lanes.snapshot, keep_where and gather pass
+    over (they take an observer's arrays for its per-lane state)."""
+
+    def __init__(self, kernels, params: VehicleParams, config: AgnoConfig) -> None:
+        self.values = kernels.constants(params, config)
+        w = config.bandwidth
+        # Envelope time constant: 1/w (first order) or 1/(zeta w) (with integral action).
+        self.envelope = None if w is None else {"kappa": max(w), "tau_c": 1.0 / (min(w) * (config.damping or 1.0))}
+
+
 class AdaptiveGainObserver:
     """AGNO; see the module docstring. Construct with :func:`make_estimator` or directly.
 
-    The update is written out in scalars (J has J12 = 0, Theta^T is solved in closed form) because it
-    runs at every sample beside a flight stack; test_agno checks it against the model's matrix functions.
-    The same code steps B runs at once on lanes (see WrenchEstimator, lanes.py).
+    An update is one compiled kernel, agno_kernels.update, in scalars per lane (J has J12 = 0, Theta^T is solved in
+    closed form) because it runs at every sample beside a flight stack; test_agno checks it against the model's
+    matrix functions. One observer is B = 1, and the same kernel steps B runs at once on lanes (see WrenchEstimator,
+    lanes.py); the state is (31, B) (agno_kernels' rows), B = 1 for one observer.
     """
 
     def __init__(self, params: VehicleParams = VehicleParams(), dt: float = 0.01, config: AgnoConfig = AgnoConfig(),
@@ -92,153 +121,47 @@ class AdaptiveGainObserver:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be finite and > 0 s, got {dt}")
         self.params, self.dt, self.config, self.name = params, dt, config, name
-        self._w = None if config.bandwidth is None else tuple(config.bandwidth)
-        self._wf = None if config.output_filter is None else tuple(config.output_filter)
-        self._inertia = tuple(float(i) for i in params.inertia)
+        self._kernels = _kernels()
+        self._constants = _Constants(self._kernels, params, config)
         self.reset()
 
     def reset(self) -> None:
         self._t: float | np.ndarray | None = None
-        self._estimate = [0.0] * 6
-        self._filtered = [0.0] * 6
-        self._eta_dot_prev = [0.0] * 6
-        self._j_prev = (0.0,) * 5
-        self._kappa_prev = 0.0
-        self._integral = [0.0] * 6
-        self._kappa = 0.0
-        self._tau_c = math.inf
-
-    def _apply_gain(self, kappa: float, j: tuple, v: list) -> list:
-        """kappa v (paper) or the momentum M(eta) v (bandwidth, whose gains act in _observer_step);
-        j = (J11, J13, J22, J23, J33)."""
-        if self._w is None:
-            return [kappa * x for x in v]
-        m = self.params.mass
-        j11, j13, j22, j23, j33 = j
-        return [m * v[0], m * v[1], m * v[2], j11 * v[3] + j13 * v[5], j22 * v[4] + j23 * v[5],
-                j13 * v[3] + j23 * v[4] + j33 * v[5]]
+        self._state: np.ndarray | None = None  # (31, B) once primed, B = 1 for one observer
 
     def update(self, t: float | np.ndarray, eta, eta_dot, u) -> np.ndarray:
         dt, eta, rates, u = check_sample(self._t, t, eta, eta_dot, u)
         first = self._t is None
-        cfg, m = self.config, self.params.mass
-        a, b, c = self._inertia
-        phi, theta, psi = eta[3:]
-        r1, r2, r3, dphi, dtheta, dpsi = rates
-        thrust, tau1, tau2, tau3 = u
-        ops = lanes.of(phi)
-        sf, cf, st, ct = ops.sin(phi), ops.cos(phi), ops.sin(theta), ops.cos(theta)
-        # J = Theta^T I Theta (eq. 17 with the corrected Theta); J12 = 0.
-        j = (a * ct * ct + c * st * st, (c - a) * cf * st * ct, b, b * sf,
-             a * cf * cf * st * st + b * sf * sf + c * cf * cf * ct * ct)
-        if self._w is None:
-            inertia_norm = ops.maximum(m, _max_eigenvalue(j, ops))  # |M|_2 = max(m, lambda_max(J))
-            speed = ops.sqrt(r1 * r1 + r2 * r2 + r3 * r3 + dphi * dphi + dtheta * dtheta + dpsi * dpsi)
-            kappa = cfg.k0 + cfg.k1 * speed + cfg.k2 * inertia_norm
-            self._kappa, self._tau_c = kappa, inertia_norm / kappa
+        one = type(eta[0]) is float  # check_sample gives floats for one observer, (B,) arrays on lanes
+        if one:
+            z = np.array(eta + rates + u + [dt])[:, None]
         else:
-            kappa = 0.0
-            # Envelope time constant: 1/w (first order) or 1/(zeta w) (with integral action).
-            self._kappa, self._tau_c = max(self._w), 1.0 / (min(self._w) * (cfg.damping or 1.0))
-        if not first:
-            sp, cp = ops.sin(psi), ops.cos(psi)
-            # omega = Theta xi_dot; Thetadot xi_dot; h = I Thetadot xi_dot + omega x I omega - tau (body).
-            w1, w2, w3 = ct * dphi - cf * st * dpsi, dtheta + sf * dpsi, st * dphi + cf * ct * dpsi
-            d1 = -st * dtheta * dphi + (sf * st * dphi - cf * ct * dtheta) * dpsi
-            d2 = cf * dphi * dpsi
-            d3 = ct * dtheta * dphi - (sf * ct * dphi + cf * st * dtheta) * dpsi
-            h1 = a * d1 + (c - b) * w2 * w3 - tau1
-            h2 = b * d2 + (a - c) * w3 * w1 - tau2
-            h3 = c * d3 + (b - a) * w1 * w2 - tau3
-            # n = C eta_dot + G + A u (erratum 5/6): translational -R e3 T + m g e3, rotational Theta^T h.
-            n = (-thrust * (cp * st + sp * sf * ct), -thrust * (sp * st - cp * sf * ct),
-                 m * self.params.g - thrust * cf * ct,
-                 ct * h1 + st * h3, h2, -cf * st * h1 + sf * h2 + cf * ct * h3)
-            prev_gain = self._kappa_prev, self._j_prev
-            if cfg.kappa_rate_compensation:
-                # One gain, kappa_{k-1}, in both terms: a constant wrench is then a fixed point exactly.
-                step = self._apply_gain(*prev_gain, [x - y for x, y in zip(rates, self._eta_dot_prev)])
-                step_kappa = self._kappa_prev
-            else:
-                now = self._apply_gain(kappa, j, rates)
-                before = self._apply_gain(*prev_gain, self._eta_dot_prev)
-                step = [x - y for x, y in zip(now, before)]
-                step_kappa = kappa
-            self._estimate = self._observer_step(dt, step_kappa, j, step, n)
-            self._filtered = self._output_filter(dt, self._estimate)
-        self._t, self._kappa_prev, self._j_prev, self._eta_dot_prev = sample_time(t), kappa, j, rates
-        g1, g2, g3 = self._filtered[3:]
-        # M_body = Theta^-T M_gen (erratum 7); det Theta = cos(phi).
-        g3p = g3 - sf * g2
-        out = [*self._filtered[:3], ct * g1 - st * g3p / cf, g2, st * g1 + ct * g3p / cf]
-        return lanes.stack(out) if first else np.array(out)  # first: reset's float zeros beside lanes
-
-    def _observer_step(self, dt: float, kappa: float, j: tuple, step: list, n: tuple) -> list:
-        """T^_k from step = K_{k-1} (eta_dot_k - eta_dot_{k-1}) (paper) or M_{k-1} (...) (bandwidth) and n_k."""
-        prev = self._estimate
-        if self._w is not None:
-            # r = M_{k-1} (eta_dot_k - eta_dot_{k-1}) + dt n_k ~ dt T_ex, with no acceleration measured.
-            residual = [p + dt * x for p, x in zip(step, n)]
-            zeta = self.config.damping
-            gains = self._w if zeta is None else [2 * zeta * w + dt * w * w for w in self._w]
-            if self.config.semi_implicit:
-                out = [(e + g * r + dt * z) / (1.0 + dt * g)
-                       for e, g, r, z in zip(prev, gains, residual, self._integral)]
-                base = out
-            else:
-                out = [e + g * (r - dt * e) + dt * z for e, g, r, z in zip(prev, gains, residual, self._integral)]
-                base = prev
-            if zeta is not None:
-                self._integral = [z + w * w * (r - dt * e)
-                                  for z, w, r, e in zip(self._integral, self._w, residual, base)]
-            return out
-        rhs = [x + y for x, y in zip(prev, step)]
-        m = self.params.mass
-        j11, j13, j22, j23, j33 = j
-        if self.config.semi_implicit:
-            # (M + dt kappa 1) T^ = M rhs + dt kappa n, block by block.
-            s = dt * kappa
-            trans = [(m * r + s * x) / (m + s) for r, x in zip(rhs[:3], n[:3])]
-            r4, r5, r6 = rhs[3:]
-            mr = (j11 * r4 + j13 * r6 + s * n[3], j22 * r5 + j23 * r6 + s * n[4],
-                  j13 * r4 + j23 * r5 + j33 * r6 + s * n[5])
-            return trans + _solve_inertia((j11 + s, j13, j22 + s, j23, j33 + s), mr)
-        e = prev
-        trans = [r + dt * kappa / m * (x - y) for r, x, y in zip(rhs[:3], n[:3], e[:3])]
-        rot = _solve_inertia(j, [x - y for x, y in zip(n[3:], e[3:])])
-        return trans + [r + dt * kappa * x for r, x in zip(rhs[3:], rot)]
-
-    def _output_filter(self, dt: float, estimate: list) -> list:
-        if self._wf is None:
-            return estimate
-        expm1 = lanes.of(dt).expm1
-        return [f + (-expm1(-w * dt) if w > 0 else 1.0) * (x - f)
-                for f, w, x in zip(self._filtered, self._wf, estimate)]
+            # dt is 0.0 on the first sample. concatenate: np.array of 17 rows takes 4x as long.
+            z = np.concatenate(eta + rates + u + [np.zeros(len(eta[0])) if first else dt]).reshape(17, -1)
+        if first:
+            x = np.zeros((self._kernels.STATE_ROWS, z.shape[1]))
+        else:  # C order: the kernel was loaded for it (lanes.gather's fancy indexing gives F order)
+            x = self._state if one else np.ascontiguousarray(self._state)
+        out = self._kernels.update(x, z, self._constants.values, first)  # advances x
+        self._t, self._state = sample_time(t), x
+        return out[:, 0] if one else out
 
     def diagnostics(self) -> dict[str, float]:
-        """kappa: scalar gain (or the largest bandwidth, rad/s); tau_c: convergence time constant (s, eq. 34)."""
-        return {"kappa": self._kappa, "tau_c": self._tau_c}
+        """kappa: scalar gain (or the largest bandwidth, rad/s); tau_c: convergence time constant (s, eq. 34). Arrays
+        (B,) on lanes in the paper form."""
+        if self._state is None:
+            return {"kappa": 0.0, "tau_c": math.inf}
+        if self._constants.envelope is not None:
+            return dict(self._constants.envelope)
+        kappa, tau_c = self._state[self._kernels.KAPPA], self._state[self._kernels.TAU_C]
+        if type(self._t) is float:  # one observer
+            return {"kappa": float(kappa[0]), "tau_c": float(tau_c[0])}
+        return {"kappa": kappa.copy(), "tau_c": tau_c.copy()}
 
 
-def _solve_inertia(j: tuple, v) -> list:
-    """x with [[j11, 0, j13], [0, j22, j23], [j13, j23, j33]] x = v (block elimination of the zero)."""
-    j11, j13, j22, j23, j33 = j
-    v1, v2, v3 = v
-    x3 = (v3 - j13 * v1 / j11 - j23 * v2 / j22) / (j33 - j13 * j13 / j11 - j23 * j23 / j22)
-    return [(v1 - j13 * x3) / j11, (v2 - j23 * x3) / j22, x3]
-
-
-def _max_eigenvalue(j: tuple, ops=lanes) -> float | np.ndarray:
-    """Largest eigenvalue of the symmetric J (closed form for 3x3 symmetric matrices), per lane."""
-    j11, j13, j22, j23, j33 = j
-    q = (j11 + j22 + j33) / 3
-    p1 = j13 * j13 + j23 * j23
-    p2 = (j11 - q) ** 2 + (j22 - q) ** 2 + (j33 - q) ** 2 + 2 * p1
-    isotropic = p2 <= 1e-30  # J = q 1, where the closed form would divide by p = 0
-    p = ops.sqrt(p2 / 6) + isotropic  # p = 1 there instead, so the unused closed form stays finite
-    b11, b22, b33 = (j11 - q) / p, (j22 - q) / p, (j33 - q) / p
-    b13, b23 = j13 / p, j23 / p
-    det = b11 * (b22 * b33 - b23 * b23) - b13 * (b13 * b22)
-    r = ops.clip(det / 2, -1.0, 1.0)
-    # x (not isotropic) selects exactly (x 1, or x 0 of a finite value), per lane and cheaper than lanes.where.
-    return q + 2 * p * ops.cos(ops.acos(r) / 3) * (p2 > 1e-30)
+def _max_eigenvalue(j) -> float | np.ndarray:
+    """Largest eigenvalue of the symmetric J from its five lane values (J11, J13, J22, J23, J33), per lane: the
+    kernels' closed form (agno_kernels.max_eigenvalues), a float for floats."""
+    kernels = _kernels()
+    largest = kernels.max_eigenvalues(lanes.columns(j), kernels.TWO)
+    return largest if lanes.is_lanes(*j) else float(largest[0])
