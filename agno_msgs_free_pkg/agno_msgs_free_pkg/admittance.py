@@ -20,13 +20,17 @@ Safety, whatever the estimates and their timing:
   the acceleration limit). A reference found outside (after a workspace change, or an eta_d moving
   out) is put back on the wall; its velocity then brakes within the acceleration limit.
 * ``update`` times must be finite and increase: otherwise ValueError and the state is unchanged.
+
+Implementation: the step is one compiled kernel (numba), admittance_kernels.update, looping over B lanes: one
+filter is B = 1; on lanes (B runs, lanes.py) the state is (6, B) arrays. A lane's bits do not depend on B. It (and
+numba) loads when the first filter is built.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
-from types import ModuleType
 
 import numpy as np
 
@@ -54,30 +58,28 @@ ADMITTANCE_BOUNDS = {
 }
 
 
-def _pose(name: str, eta) -> list[float]:
-    """The admittance channels of a pose eta (6 finite values); ValueError naming it otherwise."""
+def _pose(name: str, eta) -> np.ndarray:
+    """The admittance channels (4,) of a pose eta (6 finite values); ValueError naming it otherwise."""
     pose = np.asarray(eta, dtype=float).reshape(-1)
     if pose.shape != (6,) or not np.all(np.isfinite(pose)):
         raise ValueError(f"AdmittanceFilter: {name} must be eta, 6 finite values, got {pose.tolist()}")
-    return pose[list(CHANNELS)].tolist()
+    return pose[list(CHANNELS)]
 
 
-def stopping_speed(distance: float | np.ndarray, a_max: float, dt: float | np.ndarray,
-                   ops: ModuleType = lanes.floats) -> float | np.ndarray:
-    """Largest speed (m/s) towards a wall ``distance`` m away that an update of dt s may command and still
-    stop before the wall braking at a_max (m/s^2): the root of dt v + v^2 / (2 a_max) = distance (this
-    update moves dt v; braking afterwards takes at most v^2 / (2 a_max)). 0 on or beyond the wall, inf at none.
-    Per lane with ops=lanes."""
-    before = (distance > 0) & (distance < math.inf)  # a bool for one run: it takes its branch, lanes both
-    if before is True:
-        room = distance
-    else:
-        other = ops.where(distance <= 0, 0.0, distance)  # on or beyond the wall 0, at none (inf) inf; nan stays nan
-        if before is False:
-            return other
-        room = ops.where(before, distance, 1.0)  # 1.0 keeps the unused root finite
-    root = 2 * room / (dt + ops.sqrt(dt * dt + 2 * room / a_max))  # cancellation-free form
-    return root if before is True else ops.where(before, root, other)
+@functools.cache
+def _kernels():
+    """The compiled step (admittance_kernels), imported and loaded when the first filter is built: before a node's
+    first sample (numba's import ~0.4 s, loading the cached machine code ~0.45 s, ~20 ms after another kernel's,
+    compiling it on a fresh install ~2 s), and not by a process that builds none."""
+    from . import admittance_kernels
+    admittance_kernels.warm_up()
+    return admittance_kernels
+
+
+def stopping_speed(distance: float, a_max: float, dt: float) -> float:
+    """Largest speed (m/s) towards a wall ``distance`` m away that an update of dt s may command and still stop
+    before the wall braking at a_max (m/s^2); 0 on or beyond the wall, inf at none (admittance_kernels)."""
+    return _kernels().stopping_speed(float(distance), float(a_max), float(dt))
 
 
 @dataclass(frozen=True)
@@ -110,28 +112,59 @@ class AdmittanceConfig:
                      dict.fromkeys(("dead_band", "dead_band_softness"), 4))
 
 
+class _Constants:
+    """A config and start pose (4,) as the kernels' constants (8, 4) (admittance_kernels' rows), the start as eta
+    and eta_d at rest at the start (3, 6) (the default desired): in one object, which lanes.snapshot, keep_where and
+    gather pass over (they take a filter's arrays for its per-lane state)."""
+
+    def __init__(self, config: AdmittanceConfig, start: np.ndarray) -> None:
+        self.table = np.array([config.mass, config.damping, config.stiffness, config.velocity_limit,
+                               config.acceleration_limit, config.wrench_bound, (*config.workspace, math.inf), start])
+        self.start = np.zeros(6)
+        self.start[list(CHANNELS)] = start
+        self.at_start = np.array([self.start, np.zeros(6), np.zeros(6)])
+
+
+def _lane_columns(values: np.ndarray, count: int) -> np.ndarray:
+    """Lanes' values, (n,) for every lane or (n, count), as a C-contiguous, writable float (n, count) array: the
+    layout the kernels were loaded for (gather's F-order state, or a read-only view, would compile another
+    specialization). values itself if it is one already."""
+    columns = values.reshape(len(values), -1)
+    if columns.shape[1] != count:
+        columns = np.broadcast_to(columns, (len(columns), count))
+    return columns if columns.flags.c_contiguous and columns.flags.writeable else columns.copy()
+
+
+def _desired(desired: Reference) -> np.ndarray:
+    """eta_d, eta_d_dot, eta_d_ddot as (3, 6); ValueError if a channel of them is not finite."""
+    values = np.array([desired.eta, desired.eta_dot, desired.eta_ddot], dtype=float)
+    if not np.all(np.isfinite(values[:, list(CHANNELS)])):
+        raise ValueError("AdmittanceFilter: desired trajectory must be finite")
+    return values
+
+
 class AdmittanceFilter:
     """Generates the compliant reference from the wrench estimate; see the module docstring."""
 
     def __init__(self, config: AdmittanceConfig = AdmittanceConfig(), start: np.ndarray | None = None) -> None:
         self.config = config
-        self._m, self._b, self._k, self._v_max, self._a_max, self._box, self._bound = (
-            getattr(config, name) for name in ADMITTANCE_BOUNDS)
         self._dead_band = any(config.dead_band)
+        self._kernels = _kernels()
         self.reset(np.zeros(6) if start is None else start)
 
     def reset(self, start: np.ndarray) -> None:
         """Start at rest at the pose ``start`` (eta, 6 finite values)."""
-        self._start = _pose("start", start)
+        self._constants = _Constants(self.config, _pose("start", start))
         self.rest_at()
-        self._t: float | None = None
+        self._t: float | np.ndarray | None = None
 
     def rest_at(self, pose: np.ndarray | None = None) -> None:
         """Stop at rest at ``pose`` (eta, 6 finite values; default the start), keeping the workspace and the time
         base: the recovery of a reference state that is no longer finite."""
-        self._pos = list(self._start) if pose is None else _pose("pose", pose)
-        self._vel = [0.0] * 4
-        self._acc = [0.0] * 4
+        pos = self._constants.start.copy()
+        if pose is not None:
+            pos[list(CHANNELS)] = _pose("pose", pose)  # a bad pose raises before the state changes
+        self._pos, self._vel, self._acc = pos, np.zeros(6), np.zeros(6)
 
     @property
     def time(self) -> float | None:
@@ -145,28 +178,19 @@ class AdmittanceFilter:
 
     def healthy(self) -> bool | np.ndarray:
         """Whether the reference state is finite (per lane)."""
-        return lanes.isfinite(sum(self._pos) + sum(self._vel) + sum(self._acc))
+        return lanes.isfinite(sum(lanes.rows(self._pos)) + sum(lanes.rows(self._vel)) + sum(lanes.rows(self._acc)))
 
     def with_config(self, config: AdmittanceConfig) -> AdmittanceFilter:
         """A filter with ``config`` that continues this one's reference (start pose, state, time)."""
-        new = AdmittanceFilter(config)
-        new._start, new._pos, new._vel, new._acc = list(self._start), list(self._pos), list(self._vel), list(self._acc)
+        new = AdmittanceFilter(config, self._constants.start)
+        new._pos, new._vel, new._acc = self._pos.copy(), self._vel.copy(), self._acc.copy()
         new._t = self._t
         return new
 
     def usable(self, wrench) -> bool:
         """True if ``wrench`` is an estimate the reference may follow: 4 finite values, each within wrench_bound."""
-        return self._usable(np.asarray(wrench, dtype=float).reshape(-1).tolist())
-
-    def _usable(self, values: list) -> bool | np.ndarray:
-        """usable() per lane on the estimate's lane values (Python floats for one run, not numpy reductions: this
-        runs every step). abs(v) <= bound also fails for nan and inf (the bounds are finite)."""
-        if len(values) != 4:
-            return False
-        usable = True
-        for v, bound in zip(values, self._bound):
-            usable = usable & (abs(v) <= bound)
-        return usable
+        values = np.array(wrench, dtype=float).reshape(-1)
+        return len(values) == 4 and self._kernels.usable(values.reshape(4, 1), 0, self._constants.table)
 
     def update(self, t: float | np.ndarray, wrench, desired: Reference | None = None,
                hold: bool | np.ndarray = False) -> Reference:
@@ -181,65 +205,34 @@ class AdmittanceFilter:
         each lane's times increasing); desired must be None and the dead band off.
         """
         primed = self._t is not None
-        if type(t) is np.ndarray and t.ndim:
-            if desired is not None or self._dead_band:
-                raise ValueError("AdmittanceFilter: lanes take desired=None and the dead band off only")
-            ops, wrench = lanes, list(np.asarray(wrench, dtype=float))
-            if not primed:  # every lane at rest at the start pose
-                self._pos, self._vel, self._acc = ([np.full(t.shape, v) for v in part]
-                                                   for part in (self._pos, self._vel, self._acc))
-        else:
-            ops, t = lanes.floats, float(t)
+        parts = (self._pos, self._vel, self._acc)
+        # A hold reaches the kernel as an unusable (NaN) estimate, which it holds: a hold never reads the estimate.
+        if not (type(t) is np.ndarray and t.ndim):
+            t = float(t)
             if not math.isfinite(t) or (primed and not t > self._t):
                 raise ValueError(f"AdmittanceFilter: time must be finite and increase, got t={t} after {self._t}")
-            wrench = np.asarray(wrench, dtype=float).reshape(-1).tolist()
-        hold = ops.where(self._usable(wrench), hold, True)
-        if self._dead_band and not hold:
-            wrench = dead_band(wrench, self.config.dead_band, self.config.dead_band_softness).tolist()
-        d_pos, d_vel, d_acc = self._desired(desired)
-        dt = t - self._t if primed else 0.0  # > 0: the times increase
+            dt = np.array([t - self._t if primed else 0.0])
+            estimate = np.array(wrench, dtype=float).reshape(-1)
+            if len(estimate) != 4 or hold:
+                estimate = np.full(4, math.nan)
+            elif self._dead_band and self.usable(estimate):
+                estimate = dead_band(estimate, self.config.dead_band, self.config.dead_band_softness)
+            estimate = estimate[:, None]
+            state = [part[:, None] for part in parts]  # views of the (6,) state, which the kernel updates in place
+        else:
+            if desired is not None or self._dead_band:
+                raise ValueError("AdmittanceFilter: lanes take desired=None and the dead band off only")
+            count = len(t)
+            dt = np.asarray(t - self._t, dtype=float) if primed else np.zeros(count)  # > 0: the times increase
+            estimate = np.asarray(wrench, dtype=float)
+            estimate = _lane_columns(np.where(hold, math.nan, estimate.reshape(4, -1)) if len(estimate) == 4
+                                     else np.full(4, math.nan), count)
+            self._pos, self._vel, self._acc = state = [_lane_columns(part, count) for part in parts]
+        eta_d = self._constants.at_start if desired is None else _desired(desired)
         self._t = t
-        pos, vel, accs, start, box = self._pos, self._vel, self._acc, self._start, self._box
-        for i, (m, b, k, v_max, a_max) in enumerate(zip(self._m, self._b, self._k, self._v_max, self._a_max)):
-            err_v = vel[i] - d_vel[i]
-            # One run takes its branch (hold is a bool); lanes take both and pick per lane.
-            acc = target = 0.0
-            if hold is not True:
-                acc = ops.minimum(ops.maximum((wrench[i] - b * err_v - k * (pos[i] - d_pos[i])) / m, -a_max), a_max)
-                target = err_v + dt * acc
-            if hold is not False:  # brake at the acceleration limit, landing exactly on rest
-                brake = err_v - ops.copysign(ops.minimum(a_max * dt, abs(err_v)), err_v)
-                acc, target = ops.where(hold, 0.0, acc), ops.where(hold, brake, target)
-            if primed:
-                lo, hi = -v_max, v_max
-                if i < 3:  # towards each wall no faster than the speed that still stops before it
-                    hi = ops.minimum(hi, stopping_speed(start[i] + box[i] - pos[i], a_max, dt, ops) - d_vel[i])
-                    lo = ops.maximum(lo, -stopping_speed(pos[i] - start[i] + box[i], a_max, dt, ops) - d_vel[i])
-                # Semi-implicit Euler: velocity first (the acceleration limit has the last word), then position.
-                new_err_v = ops.minimum(ops.maximum(ops.minimum(ops.maximum(target, lo), hi), err_v - a_max * dt),
-                                        err_v + a_max * dt)
-                acc = (new_err_v - err_v) / dt
-                vel[i] = d_vel[i] + new_err_v
-                pos[i] = pos[i] + dt * vel[i]
-                if i < 3:
-                    outside = abs(pos[i] - start[i]) > box[i]
-                    if outside is not False:  # back on the wall
-                        pos[i] = ops.where(outside, start[i] + ops.copysign(box[i], pos[i] - start[i]), pos[i])
-            accs[i] = d_acc[i] + acc
+        self._kernels.update(*state, estimate, dt, primed, eta_d, self._constants.table)
         return self.reference()
-
-    def _desired(self, desired: Reference | None):
-        if desired is None:
-            return self._start, (0.0,) * 4, (0.0,) * 4
-        values = tuple([part[i] for i in CHANNELS] for part in
-                       (desired.eta.tolist(), desired.eta_dot.tolist(), desired.eta_ddot.tolist()))
-        if not all(math.isfinite(v) for part in values for v in part):
-            raise ValueError("AdmittanceFilter: desired trajectory must be finite")
-        return values
 
     def reference(self) -> Reference:
         """The reference now: eta_r and its two derivatives, zero in phi and theta (world ENU m, rad)."""
-        (x, y, z, psi), (vx, vy, vz, r), (ax, ay, az, dr) = self._pos, self._vel, self._acc
-        stack = lanes.stack if type(x) is np.ndarray else np.array
-        return Reference(stack([x, y, z, 0.0, 0.0, psi]), stack([vx, vy, vz, 0.0, 0.0, r]),
-                         stack([ax, ay, az, 0.0, 0.0, dr]))
+        return Reference(self._pos.copy(), self._vel.copy(), self._acc.copy())
