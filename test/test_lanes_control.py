@@ -28,14 +28,20 @@ TOL = 1e-12
 
 
 class Recording(FlightController):
-    """A scalar controller that notes whether the horizontal-force limit scaled its force."""
+    """A scalar controller that notes whether the horizontal-force limit scaled its force: the backstepping force
+    (control.py's docstring) recomputed from the update's inputs and the disturbance it adapted."""
 
     tilt_limited = False
 
-    def _position(self, ops, dt, *args):
-        force = super()._position(ops, dt, *args)
-        self.tilt_limited |= math.hypot(force[0], force[1]) >= self._tan_tilt * force[2] * (1 - 1e-12)
-        return force
+    def update(self, t, eta, eta_dot, ref):
+        out = super().update(t, eta, eta_dot, ref)
+        g, m = self.position_gains, self.params.mass
+        c1, c2 = np.array(g.c1), np.array(g.c2)
+        e1, e_v = eta[:3] - ref.eta[:3], eta_dot[:3] - ref.eta_dot[:3]
+        force = m * (ref.eta_ddot[:3] - c1 * e_v - e1 - c2 * (e_v + c1 * e1)) - self.disturbance
+        force[2] = max(force[2] + m * self.params.g, 0.2 * m * self.params.g)
+        self.tilt_limited |= math.hypot(force[0], force[1]) >= math.tan(g.max_tilt) * force[2] * (1 - 1e-12)
+        return out
 
 
 def trajectories(seed: int = 7) -> dict:

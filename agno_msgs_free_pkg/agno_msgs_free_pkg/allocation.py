@@ -6,9 +6,8 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
-from itertools import repeat
-from types import ModuleType
 
 import numpy as np
 
@@ -110,21 +109,22 @@ class ControlAllocator:
     weights: tuple[float, ...] = (1.0,) * 8
     gamma: np.ndarray = field(init=False, repr=False)
     matrix: np.ndarray = field(init=False, repr=False)
-    _per_rotor: tuple[tuple[float, ...], ...] = field(init=False, repr=False)  # columns of the 8x4 rotor forces
-    _rows: tuple[tuple[float, ...], ...] = field(init=False, repr=False)  # rows of matrix
+    # allocate_within's kernel arguments: the rotor forces per unit of each demand channel (8x4) and their range.
+    _per_rotor: np.ndarray = field(init=False, repr=False, compare=False)
+    _lower: np.ndarray = field(init=False, repr=False, compare=False)
+    _upper: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         d = np.asarray(WEIGHT_BOUND.check_all("ControlAllocator.weights", self.weights, 8))
         gamma = allocation_matrix(self.params.attachments)
         o_inv2 = np.diag(1.0 / d)
-        object.__setattr__(self, "gamma", gamma)
         matrix = o_inv2 @ gamma.T @ np.linalg.inv(gamma @ o_inv2 @ gamma.T)
-        object.__setattr__(self, "matrix", matrix)
         mixer_inverse = np.linalg.inv(rotor_mixer(self.params.arm_length, self.params.drag_ratio))
-        per_rotor = np.kron(np.eye(2), mixer_inverse) @ matrix
-        # allocate_within runs at every control step on 4 numbers: Python floats beat numpy calls on them.
-        object.__setattr__(self, "_per_rotor", tuple(map(tuple, per_rotor.T.tolist())))
-        object.__setattr__(self, "_rows", tuple(map(tuple, matrix.tolist())))
+        for name, value in (("gamma", gamma), ("matrix", matrix),
+                            ("_per_rotor", np.ascontiguousarray(np.kron(np.eye(2), mixer_inverse) @ matrix)),
+                            ("_lower", np.zeros(8)), ("_upper", np.full(8, self.params.max_thrust_per_uav / 4))):
+            object.__setattr__(self, name, value)
+        _kernels()  # loaded before a node's first sample
 
     def allocate(self, wrench_des: np.ndarray) -> np.ndarray:
         """u_q (8,) for the desired total [T, tau_x, tau_y, tau_z] (N, N m, body frame); (8, B) for B lanes'."""
@@ -133,42 +133,37 @@ class ControlAllocator:
     def allocate_within(self, wrench_des: np.ndarray) -> np.ndarray:
         """Like :meth:`allocate`, but shrinks the demand so that no rotor leaves [0, max_thrust_per_uav / 4]:
         yaw torque gives way first, then roll/pitch torque, thrust last (yaw authority from rotor drag is
-        the weakest). Returns u_q (8,); (8, B) for B lanes' demands (4, B)."""
+        the weakest). Returns u_q (8,); (8, B) for B lanes' demands (4, B) (allocation_kernels.allocate_within)."""
         wrench_des = np.asarray(wrench_des, dtype=float)
-        ops = lanes if wrench_des.ndim == 2 else lanes.floats
-        w0, w1, w2, w3 = ops.rows(wrench_des)
-        c0, c1, c2, c3 = self._per_rotor  # rotor forces per unit of each demand channel, 8 each
-        hi = self.params.max_thrust_per_uav / 4
-        thrust = [a * w0 for a in c0]
-        tilt = [a * w1 + b * w2 for a, b in zip(c1, c2)]
-        yaw = [a * w3 for a in c3]
-        s_thrust = feasible_scale([0.0] * 8, thrust, hi, 0.0, ops)
-        base = [s_thrust * x for x in thrust]
-        s_tilt = feasible_scale(base, tilt, hi, 0.0, ops)
-        base = [x + s_tilt * y for x, y in zip(base, tilt)]
-        s_yaw = feasible_scale(base, yaw, hi, 0.0, ops)
-        v0, v1, v2, v3 = w0 * s_thrust, w1 * s_tilt, w2 * s_tilt, w3 * s_yaw
-        return np.array([a * v0 + b * v1 + c * v2 + d * v3 for a, b, c, d in self._rows])
+        if len(wrench_des) != 4 or wrench_des.ndim > 2:
+            raise ValueError(f"ControlAllocator.allocate_within: expected [T, tau] (4,) or (4, B), got "
+                             f"{wrench_des.shape}")
+        demand = lanes.columns(wrench_des)
+        u_q = np.empty((8, demand.shape[1]))
+        _kernels().allocate_within(demand, self._per_rotor, self._lower, self._upper, self.matrix, u_q)
+        return u_q if wrench_des.ndim == 2 else u_q[:, 0]
 
     def total(self, u_q: np.ndarray) -> np.ndarray:
         """[T, tau] = Gamma u_q (eq. 6); (4, B) for B lanes'."""
         return lanes.matvec(self.gamma, u_q)
 
 
-def feasible_scale(base: list, direction: list, upper, lower=0.0, ops: ModuleType = lanes.floats) -> float | np.ndarray:
-    """Largest s in [0, 1] with lower <= base + s direction <= upper elementwise (base assumed feasible); upper
-    and lower: one bound for all, or one per element. Per lane with ops=lanes (the elements lane values)."""
-    uppers = upper if isinstance(upper, list | tuple) else repeat(upper)
-    lowers = lower if isinstance(lower, list | tuple) else repeat(lower)
-    scale = 1.0
-    for x, d, hi, lo in zip(base, direction, uppers, lowers):
-        reach = x + d
-        if ops is lanes or not lo <= reach <= hi:  # lanes, or one element that may bind
-            up, down = (d > 0) & (reach > hi), (d < 0) & (reach < lo)
-            binds = up | down
-            limit = (ops.where(up, hi, lo) - x) / ops.where(binds, d, 1.0)  # 1.0: no division by 0 where unused
-            scale = ops.where(binds, ops.minimum(scale, limit), scale)
-    return ops.maximum(scale, 0.0)
+@functools.cache
+def _kernels():
+    """The compiled allocation (allocation_kernels), imported and loaded when the first ControlAllocator is built (or
+    feasible_scale first called), before a node's first sample (measured: numba's import ~0.7 s, the first cached
+    kernel of a process ~0.7 s, these ~0.01-0.02 s after another's; compiling them on a fresh install ~1.8 s)."""
+    from . import allocation_kernels
+    allocation_kernels.warm_up()
+    return allocation_kernels
+
+
+def feasible_scale(base, direction, upper, lower=0.0) -> float:
+    """Largest s in [0, 1] with lower <= base + s direction <= upper elementwise (base assumed feasible); base and
+    direction: n values; upper and lower: one bound for all, or n (allocation_kernels.feasible_scale)."""
+    rows = np.empty((4, len(base)))
+    rows[0], rows[1], rows[2], rows[3] = base, direction, lower, upper
+    return _kernels().feasible_scale(rows[0], rows[1], rows[2], rows[3])
 
 
 class CarrierActuators:

@@ -23,15 +23,16 @@ second-order command filter on the tilt commands (command-filtered backstepping)
 
 from __future__ import annotations
 
-import math
+import errno
+import functools
+import os
 from dataclasses import dataclass
-from types import ModuleType
 
 import numpy as np
 
 from . import lanes
 from .bounds import Bound, check_fields
-from .model import VehicleParams, body_torque, wrap_angle
+from .model import VehicleParams, wrap_angle  # noqa: F401 (wrap_angle: imported from here too)
 
 
 @dataclass(frozen=True)
@@ -51,11 +52,6 @@ class Reference:
         pose = np.zeros(6)
         pose[[0, 1, 2, 5]] = np.asarray(eta, dtype=float)[[0, 1, 2, 5]]
         return cls(pose, np.zeros(6), np.zeros(6))
-
-
-def sig(x: float | np.ndarray, a: float, ops: ModuleType = lanes.floats) -> float | np.ndarray:
-    """|x|^a sign(x) of a float, or per lane with ops=lanes."""
-    return ops.copysign(ops.power(abs(x), a), x)
 
 
 _GAIN = "a gain this large turns one sample of sensor noise into a saturated command"
@@ -124,27 +120,49 @@ class AttitudeGains:
             raise ValueError(f"AttitudeGains: need g1 > g2, got g1={self.g1}, g2={self.g2}")
 
 
+@functools.cache
+def _kernels():
+    """The compiled update (control_kernels), imported and loaded when the first controller is built: before a node
+    subscribes, so that no sample waits on numba (measured: its import ~0.7 s, then ~0.7 s for the first cached
+    kernel a process loads and ~0.02-0.08 s for these after another's; compiling them on a fresh install ~5.5 s)."""
+    from . import control_kernels
+    control_kernels.warm_up(control_kernels.constants(VehicleParams(), PositionGains(), AttitudeGains()))
+    return control_kernels
+
+
+def _overflow() -> OverflowError:
+    """The error Python's float ``**`` raises on overflow."""
+    return OverflowError(errno.ERANGE, os.strerror(errno.ERANGE))
+
+
+def sig(x: float, a: float) -> float:
+    """|x|^a sign(x) (control_kernels.sig); OverflowError as Python's ``**`` where |x|^a overflows."""
+    value, overflowed = _kernels().sig(float(x), float(a))
+    if overflowed:
+        raise _overflow()
+    return value
+
+
 class FlightController:
     """Position (adaptive backstepping) + attitude (NFTSMC) control: measured state and reference ->
     desired total [T, tau_x, tau_y, tau_z] (N, N m, body FLU).
 
-    The update is written in Python floats (no small numpy arrays): it runs at every control step of the ROS node
-    and of every offline run; test_kernels_speedup checks it against the vector forms of the module docstring."""
+    An update is one compiled kernel (control_kernels.update) for one run and for B lanes (lanes.py): the running
+    state is kept as lists of lane values (floats for one run, (B,) arrays for lanes), which lanes.snapshot,
+    keep_where, gather and scatter walk; test_control_kernels checks the kernel against the vector forms of the
+    module docstring."""
 
     def __init__(self, params: VehicleParams = VehicleParams(), position: PositionGains = PositionGains(),
                  attitude: AttitudeGains = AttitudeGains()) -> None:
         self.params, self.position_gains, self.attitude_gains = params, position, attitude
-        self._c1, self._c2 = tuple(position.c1), tuple(position.c2)
-        self._alpha, self._beta = tuple(attitude.alpha), tuple(attitude.beta)
-        self._k1, self._k2 = tuple(attitude.k1), tuple(attitude.k2)
-        self._acc_max = tuple(attitude.max_angular_acceleration)
-        self._tan_tilt = math.tan(position.max_tilt)
+        self._kernels = _kernels()
+        self._constants = _Constants(self._kernels.constants(params, position, attitude))
         self.reset()
 
     def reset(self) -> None:
         self._disturbance = [0.0] * 3
         self._tilt: list | None = None  # command filter state [phi, theta, phi_dot, theta_dot]
-        self._t: float | None = None
+        self._t: float | np.ndarray | None = None
 
     @property
     def disturbance(self) -> np.ndarray:
@@ -172,88 +190,54 @@ class FlightController:
 
     def update(self, t: float | np.ndarray, eta: np.ndarray, eta_dot: np.ndarray, ref: Reference) -> np.ndarray:
         """Desired [T (N), tau (N m, body FLU)] (4,) at time t (s) for the measured eta, eta_dot (6,) and the
-        reference; or (4, B) for B lanes: t (B,), eta, eta_dot and the reference's arrays (6, B)."""
-        if type(t) is np.ndarray and t.ndim:
-            ops = lanes
-        else:  # a numpy scalar time would turn every state update below into slow numpy-scalar arithmetic
-            ops, t = lanes.floats, float(t)
-        dt = 0.0 if self._t is None else ops.maximum(0.0, t - self._t)
-        self._t = t
-        eta, eta_dot = ops.rows(np.asarray(eta, dtype=float)), ops.rows(np.asarray(eta_dot, dtype=float))
-        r_eta, r_dot, r_ddot = ops.rows(ref.eta), ops.rows(ref.eta_dot), ops.rows(ref.eta_ddot)
-        force = self._position(ops, dt, eta, eta_dot, r_eta, r_dot, r_ddot)
-        xi, xi_dot = eta[3:], eta_dot[3:]
-        phi, theta, psi = xi
-        sf, cf, st, ct, sp, cp = ops.sin(phi), ops.cos(phi), ops.sin(theta), ops.cos(theta), ops.sin(psi), ops.cos(psi)
-        # T = F . (R e3): thrust along the current body z.
-        body_z = (cp * st + sp * sf * ct, sp * st - cp * sf * ct, cf * ct)
-        thrust = ops.maximum(0.0, force[0] * body_z[0] + force[1] * body_z[1] + force[2] * body_z[2])
-        tilt_cmd = self._tilt_from_force(force, r_eta[5], ops)
-        xi_d, xi_d_dot, xi_d_ddot = self._filter(ops, dt, tilt_cmd, r_eta, r_dot, r_ddot)
-        return np.array([thrust, *self._attitude(ops, xi, xi_dot, xi_d, xi_d_dot, xi_d_ddot)])
+        reference; or (4, B) for B lanes: t (B,), eta, eta_dot and the reference's arrays (6, B).
 
-    def _position(self, ops: ModuleType, dt, eta: list, eta_dot: list, r_eta: list, r_dot: list, r_ddot: list) -> list:
-        """World force F (N) of the adaptive backstepping law, tilt-limited; advances d^ by dt (s)."""
-        g, m = self.position_gains, self.params.mass
-        force, disturbance = [], []
-        for i in range(3):
-            e_v = eta_dot[i] - r_dot[i]
-            e1 = eta[i] - r_eta[i]
-            e2 = e_v + self._c1[i] * e1
-            d = self._disturbance[i]
-            d = ops.minimum(ops.maximum(d + dt * (g.gamma * (e2 - g.sigma * d)), -g.d_max), g.d_max)
-            disturbance.append(d)
-            force.append(m * (r_ddot[i] - self._c1[i] * e_v - e1 - self._c2[i] * e2) - d)
-        self._disturbance = disturbance
-        # Keep thrust up and tilt bounded: scale the horizontal demand, never the vertical.
-        force[2] = ops.maximum(force[2] + m * self.params.g, 0.2 * m * self.params.g)
-        horizontal = ops.hypot(force[0], force[1])
-        limit = self._tan_tilt * force[2]
-        over = horizontal > limit
-        if over is not False:  # lanes, or one run over the limit
-            scale = ops.where(over, limit / ops.where(over, horizontal, 1.0), 1.0)  # x 1.0 leaves a value as it is
-            force[0], force[1] = force[0] * scale, force[1] * scale
-        return force
+        One run raises where Python's float math does (lanes get inf or nan there; the controller node resets on an
+        ArithmeticError): ValueError for an infinite measured or reference angle (math.sin, cos: after t and d^
+        advanced, not the tilt filter), OverflowError where a power of the NFTSMC overflows from finite values
+        (``**``: after the whole state advanced)."""
+        first = self._t is None
+        state = [t, 0.0 if first else self._t, *self._disturbance, *(self._tilt or (0.0,) * 4)]
+        one = not (type(t) is np.ndarray and t.ndim)
+        vectors = (eta, eta_dot, ref.eta, ref.eta_dot, ref.eta_ddot)
+        if one:
+            state = np.array(state, dtype=float)[:, None]
+            signals = np.concatenate(vectors)[:, None]
+            if signals.shape != (30, 1):
+                raise ValueError("FlightController.update: eta, eta_dot and the reference's arrays (6,) for one run, "
+                                 f"got {[np.shape(v) for v in vectors]}")
+            if signals.dtype != np.float64:
+                signals = signals.astype(float)
+        else:  # a lane value may be one float for all (a state before the first update, a reference of one run)
+            values, state, signals = state, np.empty((9, len(t))), np.empty((30, len(t)))
+            for i, v in enumerate(values):
+                state[i] = v
+            for i, v in enumerate(vectors):
+                signals[6 * i:6 * i + 6] = np.reshape(v, (6, -1))
+        kernels, out = self._kernels, np.empty((13, state.shape[1]))
+        kernels.update(state, signals, first, self._constants.k, out)
+        if one:
+            self._t, *state, status = out[4:, 0].tolist()
+            self._disturbance = state[:3]
+            if status == kernels.DOMAIN:
+                raise ValueError("math domain error")
+            self._tilt = state[3:]
+            if status == kernels.OVERFLOW:
+                raise _overflow()
+            return out[:4, 0]
+        self._t, self._disturbance, self._tilt = out[4], list(out[5:8]), list(out[8:12])
+        return out[:4]
 
     @staticmethod
-    def _tilt_from_force(force, yaw, ops: ModuleType = lanes.floats) -> tuple:
-        c, s = ops.cos(yaw), ops.sin(yaw)
-        bx = c * force[0] + s * force[1]
-        by = -s * force[0] + c * force[1]
-        bz = force[2]
-        return ops.atan2(-by, bz), ops.atan2(bx, ops.hypot(by, bz))
+    def _tilt_from_force(force, yaw: float) -> tuple[float, float]:
+        """(phi, theta) that point body z along the world force (3,) at the yaw (control_kernels.tilt_from_force)."""
+        fx, fy, fz = np.asarray(force, dtype=float).tolist()
+        return _kernels().tilt_from_force(fx, fy, fz, float(yaw))
 
-    def _filter(self, ops: ModuleType, dt, tilt_cmd: tuple, r_eta: list, r_dot: list, r_ddot: list):
-        """Critically damped 2nd-order command filter on (phi, theta); yaw comes from the reference."""
-        wn = self.attitude_gains.filter_bandwidth
-        if self._tilt is None:
-            self._tilt = [*tilt_cmd, 0.0, 0.0]
-        angle, rate = self._tilt[:2], self._tilt[2:]
-        # Semi-implicit Euler keeps the filter stable for wn dt up to ~1.
-        rate = [r + dt * (wn * wn * (c - a) - 2 * wn * r) for a, r, c in zip(angle, rate, tilt_cmd)]
-        angle = [a + dt * r for a, r in zip(angle, rate)]
-        state, step = [*angle, *rate], dt > 0
-        if step is not True:  # lanes, or one run whose time did not advance: those keep their filter state
-            state = [ops.where(step, new, old) for new, old in zip(state, self._tilt)]
-        self._tilt = state
-        angle, rate = state[:2], state[2:]
-        accel = [wn * wn * (c - a) - 2 * wn * r for a, r, c in zip(angle, rate, tilt_cmd)]
-        return [*angle, r_eta[5]], [*rate, r_dot[5]], [*accel, r_ddot[5]]
 
-    def _attitude(self, ops: ModuleType, xi: list, xi_dot: list, xi_d: list, xi_d_dot: list, xi_d_ddot: list) -> list:
-        g = self.attitude_gains
-        g1, g2 = g.g1, g.g2
-        xi_ddot_cmd = []
-        for i in range(3):
-            e = xi[i] - xi_d[i]
-            if i == 2:
-                e = wrap_angle(e)
-            e_dot = xi_dot[i] - xi_d_dot[i]
-            alpha, beta = self._alpha[i], self._beta[i]
-            s = e + alpha * sig(e, g1, ops) + beta * sig(e_dot, g2, ops)
-            equivalent = sig(e_dot, 2 - g2, ops) * (1 + alpha * g1 * ops.power(abs(e), g1 - 1)) / (beta * g2)
-            cmd = xi_d_ddot[i] - equivalent - self._k1[i] * s - self._k2[i] * sig(s, g.rho, ops)
-            # Stay inside what the rotors can deliver: a saturated NFTSMC loses its reaching property and
-            # drags the position loop with it.
-            xi_ddot_cmd.append(ops.minimum(ops.maximum(cmd, -self._acc_max[i]), self._acc_max[i]))
-        return body_torque(xi, xi_dot, xi_ddot_cmd, self.params.inertia, ops)
+class _Constants:
+    """The kernels' constants (control_kernels.constants: rigid body and gains) in one object, which lanes.snapshot,
+    keep_where and gather pass over (they take a controller's lists for its per-lane state)."""
+
+    def __init__(self, k: np.ndarray) -> None:
+        self.k = k
