@@ -183,8 +183,6 @@ def test_building_a_filter_loads_every_kernel_for_the_types_its_updates_pass():
     few = lanes.gather(batch, np.array([2, 0]), 3)
     assert not few._pos.flags.c_contiguous
     few.update(np.full(2, 0.03), np.ones((4, 2))[:, ::-1], hold=True)
-    before = lanes.snapshot(batch)
-    batch.update(np.full(3, 0.04), np.ones(4))
-    lanes.keep_where(batch, before, np.array([True, False, True]))
+    lanes.step_where([batch], np.array([True, False, True]), lambda: batch.update(np.full(3, 0.04), np.ones(4)))
     batch.update(np.full(3, 0.05), np.ones((4, 3)))
     assert [len(k.signatures) for k in (kernels.update, kernels.usable)] == loaded

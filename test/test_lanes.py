@@ -66,25 +66,23 @@ class _State:
 
     def step(self) -> None:
         self.t = self.t + 1.0
-        self.vector[0] += 5.0  # in place: the snapshot must have copied it
+        self.vector[0] += 5.0  # in place: the waiting lanes must have been copied
         self.vector[1] = self.vector[1] * 2.0
         self.stack = self.stack + np.arange(3.0)[:, None, None]
 
 
-def test_keep_where_restores_the_lanes_that_did_not_step():
+def test_step_where_restores_the_lanes_that_did_not_step():
     state = _State()
-    before = lanes.snapshot(state)
-    state.step()
     mask = np.array([True, False, True])
-    lanes.keep_where(state, before, mask)
+    assert lanes.step_where([state], mask, lambda: state.step() or "stepped") == "stepped"
     np.testing.assert_array_equal(state.t, [1.0, 0.0, 1.0])
     np.testing.assert_array_equal(state.vector[0], [5.0, 0.0, 5.0])
     np.testing.assert_array_equal(state.vector[1], [2.0, 1.0, 2.0])  # a float state becomes a lane value
     np.testing.assert_array_equal(state.stack[:, 0, 0], [0.0, 0.0, 2.0])  # 3-dim: lanes first
     assert state.name == "fixed"
     state.name = None
-    with pytest.raises(TypeError, match="cannot merge NoneType with str per lane"):
-        lanes.keep_where(state, {**before, "name": "fixed"}, mask)
+    with pytest.raises(TypeError, match="cannot put NoneType into str per lane"):
+        lanes.step_where([state], mask, lambda: setattr(state, "name", "fixed"))
 
 
 def test_stack_and_rows_round_trip():

@@ -135,8 +135,7 @@ def test_lanes_reproduce_scalar_objects():
 
 
 def test_masked_steps_match_scalar_objects_that_skip_them():
-    """A lane masked out of a step (lanes.snapshot before, lanes.keep_where after) continues like a scalar object
-    that never saw that step."""
+    """A lane masked out of a step (lanes.step_where) continues like a scalar object that never saw that step."""
     data = trajectories(seed=11)
     rng = np.random.default_rng(5)
     masks = rng.uniform(size=(STEPS, B)) < 0.6
@@ -147,12 +146,13 @@ def test_masked_steps_match_scalar_objects_that_skip_them():
     worst = 0.0
     for k in range(STEPS):
         mask = masks[k]
-        before = lanes.snapshot(filt), lanes.snapshot(ctl)
-        ref = filt.update(data["t"][k], data["wrench"][k])
-        w = ctl.update(data["t"][k], data["eta"][k], data["eta_dot"][k], ref)
-        if k:  # the first update primes every lane (its state was None)
-            lanes.keep_where(filt, before[0], mask)
-            lanes.keep_where(ctl, before[1], mask)
+
+        def step(k=k):
+            ref = filt.update(data["t"][k], data["wrench"][k])
+            return ref, ctl.update(data["t"][k], data["eta"][k], data["eta_dot"][k], ref)
+
+        # The first update primes every lane (its state was None).
+        ref, w = lanes.step_where((filt, ctl), mask, step) if k else step()
         for b in np.flatnonzero(mask):
             last_ref[b] = filters[b].update(data["t"][k, b], data["wrench"][k, :, b])
             last_w[b] = controllers[b].update(data["t"][k, b], data["eta"][k, :, b], data["eta_dot"][k, :, b],
@@ -185,10 +185,7 @@ def test_gather_step_scatter_is_the_masked_step():
         step(*objects, 0, everything)
     for k in range(1, STEPS):
         index = np.sort(rng.choice(B, rng.integers(1, B + 1), replace=False))
-        before = [lanes.snapshot(obj) for obj in masked]
-        ref, w = step(*masked, k, everything)
-        for obj, state in zip(masked, before):
-            lanes.keep_where(obj, state, np.isin(everything, index))
+        ref, w = lanes.step_where(masked, np.isin(everything, index), lambda: step(*masked, k, everything))
         subs = [lanes.gather(obj, index, B) for obj in compact]
         sub_ref, sub_w = step(*subs, k, index)
         for obj, sub in zip(compact, subs):

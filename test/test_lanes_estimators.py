@@ -2,12 +2,13 @@
 
 Each lane gets its own noisy trajectory and its own clock (an offset start, jittered periods), and must reproduce the
 scalar estimator fed the same samples: AGNO bit for bit (elementwise operations in the same order), the EKF to the
-last bits of its matrix products and solves (batched LU instead of one Cholesky). A masked step (lanes.snapshot and
-keep_where) must leave the lanes that did not step exactly where a scalar estimator that never saw the sample is.
+last bits of its matrix products and solves (batched LU instead of one Cholesky). A masked step (lanes.step_where)
+must leave the lanes that did not step exactly where a scalar estimator that never saw the sample is.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -91,19 +92,17 @@ def test_a_masked_step_leaves_the_waiting_lanes_as_if_they_never_saw_the_sample(
     batch = make_estimator(name, **options)
     single = [make_estimator(name, **options) for _ in range(B)]
     worst = 0.0
-    batch.update(*lane_sample(t, eta, eta_dot, u, 0))  # primes every lane at once (keep_where needs a state)
+    batch.update(*lane_sample(t, eta, eta_dot, u, 0))  # primes every lane at once (step_where needs a state)
     for k, est in enumerate(single):
         est.update(t[k, 0], eta[k, 0], eta_dot[k, 0], u[k, 0])
     for step in range(1, 80):
         sample = lane_sample(t, eta, eta_dot, u, step)
         stepping = ~refused_lanes(*sample)
         assert stepping.sum() == {40: 2, 41: 3}.get(step, B)
-        before = lanes.snapshot(batch)
         with np.errstate(divide="ignore", invalid="ignore"):  # the refused lanes compute garbage
-            out = batch.update(*sample)  # never raises on lanes
-        lanes.keep_where(batch, before, stepping)
+            out = lanes.step_where([batch], stepping, lambda: batch.update(*sample))  # never raises on lanes
         if step == 40:
-            assert np.isnan(out[:, 1]).any()  # the garbage that keep_where put aside
+            assert np.isnan(out[:, 1]).any()  # the garbage that step_where put aside
         for k, est in enumerate(single):
             if stepping[k]:
                 expected = est.update(t[k, step], eta[k, step], eta_dot[k, step], u[k, step])
@@ -151,15 +150,15 @@ def test_lanes_check_shapes_but_not_values():
     assert np.isnan(out[:, 1]).any()
 
 
-def test_snapshot_and_keep_where_restore_every_state_entry():
+def test_step_where_restores_every_state_entry():
     t, eta, eta_dot, u = trajectories()
     for name, options in ESTIMATORS:
         est = make_estimator(name, **options)
         for step in range(3):
             est.update(*lane_sample(t, eta, eta_dot, u, step))
-        before = lanes.snapshot(est)
-        est.update(*lane_sample(t, eta, eta_dot, u, 3))
-        lanes.keep_where(est, before, np.zeros(B, dtype=bool))
+        before = {key: copy.deepcopy(value) for key, value in vars(est).items()
+                  if isinstance(value, np.ndarray | list | tuple | float)}  # the state (constants: the object's own)
+        lanes.step_where([est], np.zeros(B, dtype=bool), lambda: est.update(*lane_sample(t, eta, eta_dot, u, 3)))
         for key, value in before.items():
             assert_same(getattr(est, key), value, f"{name}.{key}")
         if name == "ekf":
@@ -169,7 +168,8 @@ def test_snapshot_and_keep_where_restore_every_state_entry():
 @pytest.mark.parametrize(("name", "options"), ESTIMATORS)
 def test_gather_step_scatter_is_the_masked_step(name, options):
     """Stepping a gather of the stepping lanes and scattering it back leaves every lane where the masked step
-    (snapshot, update on all lanes, keep_where) does, bit for bit, and gives the stepping lanes the same output."""
+    (lanes.step_where: an update on all lanes, then the waiting lanes put back) does, bit for bit, and gives the
+    stepping lanes the same output."""
     t, eta, eta_dot, u = trajectories(seed=3)
     masked, compact = make_estimator(name, **options), make_estimator(name, **options)
     for est in (masked, compact):
@@ -179,9 +179,7 @@ def test_gather_step_scatter_is_the_masked_step(name, options):
         index = np.sort(rng.choice(B, rng.integers(1, B + 1), replace=False))
         mask = np.isin(np.arange(B), index)
         sample = lane_sample(t, eta, eta_dot, u, step)
-        before = lanes.snapshot(masked)
-        out = masked.update(*sample)
-        lanes.keep_where(masked, before, mask)
+        out = lanes.step_where([masked], mask, lambda: masked.update(*sample))
         sub = lanes.gather(compact, index, B)
         sub_out = sub.update(sample[0][index], *(v[:, index] for v in sample[1:]))
         lanes.scatter(compact, sub, index, B)
@@ -194,8 +192,8 @@ def test_gather_step_scatter_is_the_masked_step(name, options):
 
 
 def assert_same(value, expected, where: str) -> None:
-    """value equals expected entry by entry, through lists and tuples (keep_where may turn a float into lanes, and
-    scatter keeps a float that every lane shares)."""
+    """value equals expected entry by entry, through lists and tuples (scatter turns a float that the lanes no longer
+    share into lanes, and keeps one that every lane shares)."""
     if isinstance(expected, list | tuple):
         assert type(value) is type(expected) and len(value) == len(expected), where
         for v, e in zip(value, expected):

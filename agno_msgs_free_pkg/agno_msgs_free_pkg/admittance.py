@@ -114,7 +114,7 @@ class AdmittanceConfig:
 
 class _Constants:
     """A config and start pose (4,) as the kernels' constants (8, 4) (admittance_kernels' rows), the start as eta
-    and eta_d at rest at the start (3, 6) (the default desired): in one object, which lanes.snapshot, keep_where and
+    and eta_d at rest at the start (3, 6) (the default desired): in one object, which lanes.gather and scatter
     gather pass over (they take a filter's arrays for its per-lane state)."""
 
     def __init__(self, config: AdmittanceConfig, start: np.ndarray) -> None:

@@ -148,8 +148,8 @@ class FlightController:
     desired total [T, tau_x, tau_y, tau_z] (N, N m, body FLU).
 
     An update is one compiled kernel (control_kernels.update) for one run and for B lanes (lanes.py): the running
-    state is kept as lists of lane values (floats for one run, (B,) arrays for lanes), which lanes.snapshot,
-    keep_where, gather and scatter walk; test_control_kernels checks the kernel against the vector forms of the
+    state is kept as lists of lane values (floats for one run, (B,) arrays for lanes), which lanes.gather
+    and scatter walk; test_control_kernels checks the kernel against the vector forms of the
     module docstring."""
 
     def __init__(self, params: VehicleParams = VehicleParams(), position: PositionGains = PositionGains(),
@@ -236,8 +236,8 @@ class FlightController:
 
 
 class _Constants:
-    """The kernels' constants (control_kernels.constants: rigid body and gains) in one object, which lanes.snapshot,
-    keep_where and gather pass over (they take a controller's lists for its per-lane state)."""
+    """The kernels' constants (control_kernels.constants: rigid body and gains) in one object, which lanes.gather
+    and scatter pass over (they take a controller's lists for its per-lane state)."""
 
     def __init__(self, k: np.ndarray) -> None:
         self.k = k

@@ -1,11 +1,13 @@
-"""Lanes: the core's scalar kernels run on one sample or on B independent runs side by side, with one implementation.
+"""Lanes: the core's kernels run on one sample or on B independent runs side by side, with one implementation.
 
-The kernels (estimators, controller, admittance, allocation, plant) are written in scalar arithmetic on Python
-floats, because one sample through numpy costs ~1 us per call (a node and ``agno-sim`` step one run at a time).
-The same expressions evaluate B runs at once when every scalar is a numpy array of shape (B,) -- a *lane value*:
-arithmetic operators already work on both; the functions below are the ones that do not (``math`` takes floats
-only, builtin ``min``/``max`` and ``if`` need one truth value). Each dispatches on its arguments' type, so a float
-costs one extra Python call and an array one numpy call for all B runs.
+The per-step kernels (the estimators, controller, allocation, admittance and the plant's RK4) are compiled (numba)
+and loop over B lanes themselves, lanes last; one run is B = 1 (``*_kernels.py``). The rest of the core (the
+plant's inputs, the Euler conversions, the world channels, the pushes) is written in scalar arithmetic that runs on
+Python floats, because one sample through numpy costs ~1 us per call (a node and ``agno-sim`` step one run at a
+time), and on B runs at once when every scalar is a numpy array of shape (B,) -- a *lane value*: arithmetic
+operators already work on both; the functions below are the ones that do not (``math`` takes floats only, builtin
+``min``/``max`` and ``if`` need one truth value). Each dispatches on its arguments' type, so a float costs one extra
+Python call and an array one numpy call for all B runs.
 
 Conventions
 -----------
@@ -14,10 +16,9 @@ Conventions
   matrix maps it with ``matrix @ v`` either way, or with :func:`matvec` to each lane's bits); :func:`rows` turns
   either into its list of n lane values.
 * A stack of matrices is (n, m) for one run or (B, n, m) for B (lanes first: numpy's batched linear algebra).
-* A masked step (some lanes take a sample, others wait): :func:`snapshot` an object's state before and
-  :func:`keep_where` after, which puts back the old state in the lanes that did not step. When only a few lanes
-  step, :func:`gather` a copy of the object with just those lanes, step it, and :func:`scatter` it back: the same
-  arithmetic per lane, on fewer lanes.
+* A masked step (some lanes take a sample, others wait): :func:`step_where` steps every lane and puts back the
+  state of the waiting ones. When only a few lanes step, :func:`gather` a copy of the object with just those lanes,
+  step it, and :func:`scatter` it back: the same arithmetic per lane, on fewer lanes.
 
 numpy's sin, cos, asin, atan2, sqrt, exp, expm1 and ``**`` give the same bits as ``math``'s on this platform
 (checked by test_lanes), so a lane reproduces a scalar run to rounding (hypot and matrix products aside); ``**`` of
@@ -30,11 +31,14 @@ import copy
 import math
 import operator
 import sys
+from collections.abc import Callable
 from types import ModuleType
+from typing import TypeVar
 
 import numpy as np
 
 _ARRAY = np.ndarray
+T = TypeVar("T")
 
 
 def is_lanes(*values) -> bool:
@@ -171,45 +175,6 @@ def stack(values) -> np.ndarray:
     return np.array(np.broadcast_arrays(*values), dtype=float)
 
 
-def _copy(value):
-    if type(value) is _ARRAY:
-        return value.copy()
-    if type(value) in (list, tuple):
-        return type(value)(_copy(v) for v in value)
-    return value
-
-
-def snapshot(obj) -> dict:
-    """A copy of ``obj``'s state (its attributes; lists, tuples and arrays copied) for :func:`keep_where`."""
-    return {key: _copy(value) for key, value in vars(obj).items()}
-
-
-def _merge(mask: np.ndarray, new, old):
-    if new is old:
-        return new
-    if type(new) is _ARRAY or type(old) is _ARRAY:
-        shape = np.shape(new if type(new) is _ARRAY else old)
-        if len(shape) == 3:  # stacked matrices: lanes first
-            return np.where(mask[:, None, None], new, old)
-        return np.where(mask, new, old)  # a lane value (B,) or a lanes-last vector (n, B)
-    if type(new) in (list, tuple) and type(old) in (list, tuple) and len(new) == len(old):
-        return type(new)(_merge(mask, a, b) for a, b in zip(new, old))
-    if isinstance(new, float | int) and isinstance(old, float | int):
-        return np.where(mask, new, old)
-    if new == old:
-        return new
-    raise TypeError(f"lanes.keep_where: cannot merge {type(new).__name__} with {type(old).__name__} per lane")
-
-
-def keep_where(obj, before: dict, mask: np.ndarray) -> None:
-    """Keep ``obj``'s new state in the lanes where ``mask`` is True and put back ``before`` (a :func:`snapshot`)
-    in the others. Every attribute that changed must be a lane value, a vector, a matrix stack, or a list or
-    tuple of them (a state that was None before must be primed for all lanes first)."""
-    state = vars(obj)
-    for key, old in before.items():
-        state[key] = _merge(mask, state[key], old)
-
-
 def _gather(value, index: np.ndarray, count: int):
     if type(value) is _ARRAY:
         if value.shape[0 if value.ndim == 3 else -1] != count:
@@ -232,15 +197,17 @@ def gather(obj, index: np.ndarray, count: int):
 
 def put(index: np.ndarray, count: int, new, old):
     """``old`` (a state entry of ``count`` lanes, or one value for all) with the lanes ``index`` replaced by ``new``
-    (their values, in that order), as a new array; lists and tuples entry by entry. An unchanged float stays one."""
+    (their values, in that order): written into ``old`` if it is a writable array of all lanes, else into a new
+    array; lists and tuples entry by entry. An unchanged float stays one."""
     if type(new) is _ARRAY or type(old) is _ARRAY or (isinstance(new, float | int) and isinstance(old, float | int)):
         if type(new) is not _ARRAY and type(old) is not _ARRAY and new == old:
             return old  # a lane value the same in every lane (a float) that the step left alone
         shape = np.shape(new) if type(new) is _ARRAY else np.shape(old)[:-1] + (len(index),)
         stack = len(shape) == 3  # matrices: lanes first
         shape = (count, *shape[1:]) if stack else (*shape[:-1], count)
-        full = old.copy() if type(old) is _ARRAY and old.shape == shape else np.array(np.broadcast_to(old, shape),
-                                                                                        dtype=float)
+        # In place: a state of B lanes is large (the EKF's P is B x 18 x 18) and only a few lanes change.
+        full = old if type(old) is _ARRAY and old.shape == shape and old.flags.writeable else np.array(
+            np.broadcast_to(old, shape), dtype=float)
         if stack:
             full[index] = new
         else:
@@ -254,11 +221,24 @@ def put(index: np.ndarray, count: int, new, old):
 
 
 def scatter(obj, sub, index: np.ndarray, count: int) -> None:
-    """Write the state of ``sub`` (a stepped :func:`gather` of ``obj`` at ``index``) back into those lanes of
-    ``obj`` (``count`` lanes, each array attribute a new array); the other lanes keep theirs."""
+    """Write the state of ``sub`` (a :func:`gather` of ``obj`` at ``index``, stepped or not) back into those lanes
+    of ``obj`` (``count`` lanes; its arrays are written in place, see :func:`put`); the other lanes keep theirs."""
     state = vars(obj)
     for key, new in vars(sub).items():
         state[key] = put(index, count, new, state[key])
 
 
 _THIS = sys.modules[__name__]
+
+
+def step_where(objects, mask: np.ndarray, step: Callable[[], T]) -> T:
+    """A masked step: ``step()`` steps every lane of ``objects`` (the others' sample is garbage), then the lanes where
+    ``mask`` is False get back the state they had before (a :func:`gather` of them, put back by :func:`scatter`:
+    only the waiting lanes are copied). Returns what ``step()`` returns. Every object must be primed in every lane."""
+    idle = np.flatnonzero(~np.asarray(mask))
+    count = len(mask)
+    waiting = [gather(obj, idle, count) for obj in objects] if len(idle) else []
+    out = step()
+    for obj, sub in zip(objects, waiting):
+        scatter(obj, sub, idle, count)
+    return out

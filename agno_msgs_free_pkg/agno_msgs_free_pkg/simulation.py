@@ -238,7 +238,7 @@ LANE_ARGUMENTS = frozenset(("scenario", "estimators", "driver", "params", "noise
                             "rotor_errors", "latency", "latency_rng"))
 NOISE_CHUNK = 256  # steps of normals drawn per lane at a time (the same stream as 12 per step)
 # A pass that only this fraction of the lanes take runs on those lanes alone (lanes.gather/scatter) rather than on
-# all of them masked (snapshot/keep_where): with jitter nearly every step has a second pass, for ~4 % of the lanes.
+# all of them masked (lanes.step_where): with jitter nearly every step has a second pass, for ~4 % of the lanes.
 COMPACT_FRACTION = 0.5
 
 
@@ -272,7 +272,7 @@ def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -
     only; the paper's carrier; all runs share estimators, driver, params, the duration and whether they are noisy).
     Lane b computes run b's run_closed_loop in the same order of operations, so its numbers agree to rounding
     (test_lanes_loop); only what a batch row needs is kept (accumulated per step), plus with ``record`` the world
-    channels. Masked steps (lanes.keep_where) let each lane take its own odometry arrivals (latency, jitter)."""
+    channels. Masked steps (lanes.step_where) let each lane take its own odometry arrivals (latency, jitter)."""
     if not runs:
         return []
     for run in runs:
@@ -353,13 +353,7 @@ def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -
             return {"estimates": {name: lanes.put(index, count, v, 0.0) for name, v in outputs["estimates"].items()},
                     "ref": lanes.put(index, count, outputs["ref"], [0.0] * 3),
                     "u_q": lanes.put(index, count, outputs["u_q"], 0.0)}
-        partial = len(index) < count
-        before = [lanes.snapshot(c) for c in consumers] if partial else None
-        outputs = step_consumers(consumers, t_j, eta_j, eta_dot_j, u_j)
-        if partial:
-            for c, state in zip(consumers, before):
-                lanes.keep_where(c, state, mask)
-        return outputs
+        return lanes.step_where(consumers, mask, lambda: step_consumers(consumers, t_j, eta_j, eta_dot_j, u_j))
 
     def show(outputs: dict, mask: np.ndarray) -> None:
         for name in names:

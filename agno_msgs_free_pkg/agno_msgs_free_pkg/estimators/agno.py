@@ -97,7 +97,7 @@ def _kernels():
 
 class _Constants:
     """The kernels' settings of a rigid body and an AgnoConfig (agno_kernels.constants), and the bandwidth form's
-    diagnostics (None in the paper form): constants in one object, which lanes.snapshot, keep_where and gather pass
+    diagnostics (None in the paper form): constants in one object, which lanes.gather and scatter pass
     over (they take an observer's arrays for its per-lane state)."""
 
     def __init__(self, kernels, params: VehicleParams, config: AgnoConfig) -> None:

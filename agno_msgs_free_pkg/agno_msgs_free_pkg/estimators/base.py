@@ -27,7 +27,7 @@ class WrenchEstimator(Protocol):
 
     Lanes (B independent runs, see lanes.py): t (B,), eta (6, B), eta_dot (6, B), u (4, B) return (6, B); the
     first call initializes every lane. Nothing is refused by value (see refused_lanes) and the caller keeps each
-    lane's dt > 0; the state stays lanes.snapshot / keep_where compatible for masked steps.
+    lane's dt > 0; the state stays lanes.gather / scatter compatible for masked steps.
     """
 
     name: str

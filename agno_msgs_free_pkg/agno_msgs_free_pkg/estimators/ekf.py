@@ -156,7 +156,7 @@ def taylor_step(x: np.ndarray, u: np.ndarray, dt: float, params: VehicleParams) 
 
 class _Constants:
     """The diagonals q (18,) of Q = diag(q) dt and r (12,) of R and P0 (18, 18) of an EkfConfig, and the kernels'
-    rigid body [mass, g, Ixx, Iyy, Izz]: constants in one object, which lanes.snapshot, keep_where and gather pass
+    rigid body [mass, g, Ixx, Iyy, Izz]: constants in one object, which lanes.gather and scatter pass
     over (they take an EKF's arrays for its per-lane state)."""
 
     def __init__(self, config: EkfConfig, params: VehicleParams) -> None:
