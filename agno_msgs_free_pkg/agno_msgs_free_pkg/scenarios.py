@@ -170,19 +170,20 @@ class PushLanes:
             self._times[b, :len(table)] = table[:, 0]
             self._rows[b, :len(table)] = table[:, 1:]
             self._rows[b, len(table):] = table[-1, 1:]
-        self._lanes = np.arange(len(tables))
+        self._start = np.arange(len(tables)) * size  # of each lane's table in the flattened ones
+        self._flat_times, self._flat_rows = self._times.reshape(-1), self._rows.reshape(-1, 4)
 
     def __call__(self, t: float) -> np.ndarray:
         i = np.count_nonzero(self._times <= t, axis=1)  # bisect_right per lane
         inside = (i > 0) & (i < self._count)
-        before, after = np.maximum(i - 1, 0), np.minimum(i, self._count - 1)
-        t0, t1 = self._times[self._lanes, before], self._times[self._lanes, after]
-        row0, row1 = self._rows[self._lanes, before].T, self._rows[self._lanes, after].T
+        before, after = self._start + np.maximum(i - 1, 0), self._start + np.minimum(i, self._count - 1)
+        t0, t1 = self._flat_times[before], self._flat_times[after]
+        row0, row1 = self._flat_rows[before].T, self._flat_rows[after].T
         # Outside the table the row at its end holds (row0 = row1 there); t1 is moved off t0 only to keep the
         # unused quotient finite.
-        values = np.where(inside, _between(t, t0, np.where(inside, t1, t0 + 1.0), row0, row1), row0)
-        zero = np.zeros(len(self._lanes))
-        return np.array([values[0], values[1], values[2], zero, zero, values[3]])
+        out = np.zeros((6, len(i)))
+        out[[0, 1, 2, 5]] = np.where(inside, _between(t, t0, np.where(inside, t1, t0 + 1.0), row0, row1), row0)
+        return out
 
 
 HUMAN_MARGIN = 1.5
