@@ -304,7 +304,7 @@ def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -
     # Samples [first[b, k], first[b, k + 1]) arrive at step k in lane b.
     first = np.stack([np.searchsorted(a, np.arange(steps + 1), side="left") for a in arrival], axis=-1)
     ring = int((arrival - np.arange(steps)).max()) + 2  # samples a lane may still have to take
-    buf_eta, buf_eta_dot, buf_u = (np.zeros((ring, width, count)) for width in (6, 6, 4))
+    samples = np.zeros((ring, count, 16))  # [eta, eta_dot, u] per lane, lanes first: one row per lane to take
     lane = np.arange(count)
 
     hover = hover_input(params)
@@ -335,7 +335,8 @@ def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -
         """Every consumer takes sample j[b] in the lanes of mask (the others keep their state)."""
         slot = j % ring
         t_j = j * dt
-        eta_j, eta_dot_j, u_j = (buf[slot, :, lane].T for buf in (buf_eta, buf_eta_dot, buf_u))
+        sample = np.ascontiguousarray(samples[slot, lane].T)
+        eta_j, eta_dot_j, u_j = sample[:6], sample[6:12], sample[12:]
         refused = refused_lanes(t_j, eta_j, eta_dot_j, u_j) & mask & ~failed
         for b in np.flatnonzero(refused):
             try:
@@ -373,7 +374,7 @@ def run_lanes(runs: Sequence[dict], *, dt: float = 0.01, record: bool = False) -
                 eta_m, eta_dot_m = eta, eta_dot
             truth_world = world_channels(plant.true_wrench(push), eta[3:])
             slot = k % ring
-            buf_eta[slot], buf_eta_dot[slot], buf_u[slot] = eta_m, eta_dot_m, u
+            samples[slot, :, :6], samples[slot, :, 6:12], samples[slot, :, 12:] = eta_m.T, eta_dot_m.T, u.T
             lost = ~np.all(np.isfinite(eta), axis=0) | np.any(np.abs(eta[3:5]) > MAX_TILT, axis=0)
             newly = lost & (lost_at < 0)
             lost_at[newly], lost_angles[:, newly] = k, eta[3:5, newly]
