@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import types
 
 import numpy as np
@@ -130,12 +131,13 @@ def test_max_eigenvalues_is_numpys_and_exact_for_an_isotropic_j():
 def closed_form(j11, j13, j22, j23, j33):
     """lambda_max(J) in the closed form, in lane values: Python floats, where x ** 2 is libm's pow (the float form the
     kernel replaced), or numpy arrays, where x ** 2 is x * x (no isotropic guard: not needed for these J)."""
+    sqrt, cos, acos = (math.sqrt, math.cos, math.acos) if isinstance(j11, float) else (np.sqrt, np.cos, np.arccos)
     q = (j11 + j22 + j33) / 3
     p2 = (j11 - q) ** 2 + (j22 - q) ** 2 + (j33 - q) ** 2 + 2 * (j13 * j13 + j23 * j23)
-    p = lanes.sqrt(p2 / 6)
+    p = sqrt(p2 / 6)
     b11, b22, b33, b13, b23 = (j11 - q) / p, (j22 - q) / p, (j33 - q) / p, j13 / p, j23 / p
-    r = lanes.clip((b11 * (b22 * b33 - b23 * b23) - b13 * (b13 * b22)) / 2, -1.0, 1.0)
-    return q + 2 * p * lanes.cos(lanes.acos(r) / 3)
+    r = lanes.minimum(lanes.maximum((b11 * (b22 * b33 - b23 * b23) - b13 * (b13 * b22)) / 2, -1.0), 1.0)
+    return q + 2 * p * cos(acos(r) / 3)
 
 
 def test_the_squares_have_pythons_pow_bits():

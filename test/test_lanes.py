@@ -18,7 +18,7 @@ Y = RNG.uniform(-4.0, 4.0, 20000)
 
 
 @pytest.mark.parametrize(("name", "values"), [
-    ("sin", X), ("cos", X), ("exp", X), ("expm1", X), ("sqrt", np.abs(X)), ("asin", X / 4), ("acos", X / 4),
+    ("sin", X), ("cos", X), ("exp", X), ("expm1", X), ("asin", X / 4),
 ])
 def test_unary_functions_give_maths_bits_per_lane(name, values):
     scalar = getattr(math, name)
@@ -27,22 +27,15 @@ def test_unary_functions_give_maths_bits_per_lane(name, values):
     assert getattr(lanes, name)(0.5) == scalar(0.5) and type(getattr(lanes, name)(0.5)) is float
 
 
-def test_two_argument_functions_and_power():
+def test_atan2_gives_maths_bits_per_lane():
     np.testing.assert_array_equal(lanes.atan2(X, Y), [math.atan2(a, b) for a, b in zip(X.tolist(), Y.tolist())])
-    np.testing.assert_array_equal(lanes.copysign(np.abs(X), Y),
-                                  [math.copysign(a, b) for a, b in zip(np.abs(X).tolist(), Y.tolist())])
-    base = np.abs(X)
-    for a in (0.5, 1.2, 2.0, 0.7):  # 0.5 and 2: numpy's ** takes sqrt / square, which may differ from pow
-        np.testing.assert_array_equal(lanes.power(base, a), [b ** a for b in base.tolist()])
-    # hypot is the documented exception: within one ulp.
-    np.testing.assert_allclose(lanes.hypot(X, Y), [math.hypot(a, b) for a, b in zip(X.tolist(), Y.tolist())],
-                               rtol=2.3e-16, atol=0)
+    assert lanes.atan2(0.5, -1.0) == math.atan2(0.5, -1.0)
 
 
 def test_selections_propagate_nan_like_the_builtins():
     lane = np.array([np.nan, -3.0, 0.5, 9.0])
-    np.testing.assert_array_equal(lanes.clip(lane, -1.0, 1.0), [np.nan, -1.0, 0.5, 1.0])
-    assert math.isnan(lanes.clip(math.nan, -1.0, 1.0)) and lanes.clip(9.0, -1.0, 1.0) == 1.0
+    np.testing.assert_array_equal(lanes.minimum(lanes.maximum(lane, -1.0), 1.0), [np.nan, -1.0, 0.5, 1.0])
+    assert math.isnan(lanes.minimum(lanes.maximum(math.nan, -1.0), 1.0)) and lanes.minimum(9.0, 1.0) == 1.0
     np.testing.assert_array_equal(lanes.where(lane > 0, lane, 0.0), [0.0, 0.0, 0.5, 9.0])
     assert lanes.where(True, 1.0, 2.0) == 1.0 and lanes.maximum(1.0, 2.0) == 2.0
     assert lanes.of(lane) is lanes and lanes.of(1.0) is lanes.floats and lanes.floats.sin is math.sin

@@ -20,16 +20,14 @@ Conventions
   state of the waiting ones. When only a few lanes step, :func:`gather` a copy of the object with just those lanes,
   step it, and :func:`scatter` it back: the same arithmetic per lane, on fewer lanes.
 
-numpy's sin, cos, asin, atan2, sqrt, exp, expm1 and ``**`` give the same bits as ``math``'s on this platform
-(checked by test_lanes), so a lane reproduces a scalar run to rounding (hypot and matrix products aside); ``**`` of
-the exponents 0.5, 2 and -1 only through :func:`power` (numpy takes sqrt, a square or a reciprocal for them).
+numpy's sin, cos, asin, atan2, exp and expm1 give the same bits as ``math``'s on this platform (checked by
+test_lanes), so a lane reproduces a scalar run to rounding (matrix products aside: :func:`matvec`).
 """
 
 from __future__ import annotations
 
 import copy
 import math
-import operator
 import sys
 from collections.abc import Callable
 from types import ModuleType
@@ -59,27 +57,14 @@ def _unary(scalar, vector):
 
 sin = _unary(math.sin, np.sin)
 cos = _unary(math.cos, np.cos)
-tan = _unary(math.tan, np.tan)
-sqrt = _unary(math.sqrt, np.sqrt)
 exp = _unary(math.exp, np.exp)
 expm1 = _unary(math.expm1, np.expm1)
 asin = _unary(math.asin, np.arcsin)
-acos = _unary(math.acos, np.arccos)
 
 
 def atan2(y, x):
     """math.atan2 of floats, numpy's arctan2 of lanes."""
     return np.arctan2(y, x) if is_lanes(y, x) else math.atan2(y, x)
-
-
-def hypot(x, y):
-    """math.hypot of floats, numpy's hypot of lanes (they may differ in the last bit)."""
-    return np.hypot(x, y) if is_lanes(x, y) else math.hypot(x, y)
-
-
-def copysign(x, y):
-    """|x| with the sign of y."""
-    return np.copysign(x, y) if is_lanes(x, y) else math.copysign(x, y)
 
 
 def minimum(a, b):
@@ -90,11 +75,6 @@ def minimum(a, b):
 def maximum(a, b):
     """max(a, b) per lane. For floats it is builtin max (a NaN in ``a`` is returned, as np.maximum does)."""
     return np.maximum(a, b) if is_lanes(a, b) else max(a, b)
-
-
-def clip(x, lo, hi):
-    """min(max(x, lo), hi) per lane (NaN stays NaN)."""
-    return np.minimum(np.maximum(x, lo), hi) if is_lanes(x, lo, hi) else min(max(x, lo), hi)
 
 
 def where(condition, a, b):
@@ -110,26 +90,12 @@ def isfinite(x):
     return np.isfinite(x) if type(x) is _ARRAY else math.isfinite(x)
 
 
-def power(x, a):
-    """x ** a per lane with pow's bits. numpy's ``**`` and np.power of one exponent 0.5, 2 or -1 (a float, or a
-    broadcast view) take sqrt, a square or a reciprocal instead, which differ from pow in the last bit now and then;
-    an exponent per lane goes through pow."""
-    if type(x) is _ARRAY or type(a) is _ARRAY:
-        x, a = np.broadcast_arrays(x, a)
-        return np.power(x, a.copy())
-    return x ** a
-
-
 def matvec(matrix: np.ndarray, v: np.ndarray) -> np.ndarray:
     """matrix @ v of a vector (n,), or of B lanes' vectors (n, B) with each lane's product the bits of its own
     vector's: one matrix product over all lanes sums in an order that differs from one vector's and depends on B."""
     if type(v) is _ARRAY and v.ndim == 2:
         return np.matmul(matrix, v.T[:, :, None])[..., 0].T
     return matrix @ v
-
-
-def _clip_floats(x, lo, hi):
-    return min(max(x, lo), hi)
 
 
 def _where_floats(condition, a, b):
@@ -141,10 +107,8 @@ def _where_floats(condition, a, b):
 # the float operation it dispatches (a controller update with ~40 of them ran 2.2x slower on one sample). A module
 # object: its attributes are found faster than a namespace's.
 floats = ModuleType(f"{__name__}.floats", "This module's functions for Python floats only.")
-vars(floats).update(sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, exp=math.exp, expm1=math.expm1,
-                    asin=math.asin, acos=math.acos, atan2=math.atan2, hypot=math.hypot, copysign=math.copysign,
-                    minimum=min, maximum=max, clip=_clip_floats, where=_where_floats, isfinite=math.isfinite,
-                    power=operator.pow, rows=np.ndarray.tolist)
+vars(floats).update(sin=math.sin, cos=math.cos, exp=math.exp, expm1=math.expm1, asin=math.asin, atan2=math.atan2,
+                    minimum=min, maximum=max, where=_where_floats, isfinite=math.isfinite, rows=np.ndarray.tolist)
 
 
 def of(*values) -> ModuleType:
