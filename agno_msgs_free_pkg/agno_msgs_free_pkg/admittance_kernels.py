@@ -18,26 +18,14 @@ import math
 import numba
 import numpy as np
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")  # numpy's error model: x / 0 is inf, no exception
+from .kernel_support import JIT, builtin_max, builtin_min
 
 # Rows of the constants (x, y, z, psi each): admittance._Constants builds them in this order. WORKSPACE's psi entry is
 # unused (no wall in yaw); START is the pose the workspace box is centred on.
 MASS, DAMPING, STIFFNESS, VELOCITY_LIMIT, ACCELERATION_LIMIT, WRENCH_BOUND, WORKSPACE, START = range(8)
 
 
-@numba.njit(**_JIT)
-def _min(a: float, b: float) -> float:
-    """Builtin min(a, b), which the float forms used: a unless b < a (a NaN in b is passed over)."""
-    return b if b < a else a
-
-
-@numba.njit(**_JIT)
-def _max(a: float, b: float) -> float:
-    """Builtin max(a, b): a unless b > a."""
-    return b if b > a else a
-
-
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def stopping_speed(distance: float, a_max: float, dt: float) -> float:
     """Largest speed (m/s) towards a wall ``distance`` m away that a step of dt s may command and still stop before
     the wall braking at a_max (m/s^2): the root of dt v + v^2 / (2 a_max) = distance (this step moves dt v; braking
@@ -47,7 +35,7 @@ def stopping_speed(distance: float, a_max: float, dt: float) -> float:
     return 0.0 if distance <= 0 else distance
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def usable(wrench: np.ndarray, lane: int, constants: np.ndarray) -> bool:
     """Whether the estimate of ``lane`` in wrench (4, B) may move the reference: each value within wrench_bound, which
     fails for nan and inf (the bounds are finite)."""
@@ -57,7 +45,7 @@ def usable(wrench: np.ndarray, lane: int, constants: np.ndarray) -> bool:
     return True
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def update(pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, wrench: np.ndarray, dt: np.ndarray, primed: bool,
            desired: np.ndarray, constants: np.ndarray) -> None:
     """One admittance step per lane, in place (admittance.py's docstring): the reference state pos, vel, acc (6, B)
@@ -79,17 +67,18 @@ def update(pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, wrench: np.ndarray
             err_v = vel[e, b] - d_vel
             if holding:  # brake at the acceleration limit, landing exactly on rest
                 a = 0.0
-                target = err_v - math.copysign(_min(a_max * d, abs(err_v)), err_v)
+                target = err_v - math.copysign(builtin_min(a_max * d, abs(err_v)), err_v)
             else:
-                a = _min(_max((wrench[i, b] - damping * err_v - k * (p - d_pos)) / m, -a_max), a_max)
+                a = builtin_min(builtin_max((wrench[i, b] - damping * err_v - k * (p - d_pos)) / m, -a_max), a_max)
                 target = err_v + d * a
             if primed:
                 lo, hi = -v_max, v_max
                 if i < 3:  # towards each wall no faster than the speed that still stops before it
-                    hi = _min(hi, stopping_speed(start + box - p, a_max, d) - d_vel)
-                    lo = _max(lo, -stopping_speed(p - start + box, a_max, d) - d_vel)
+                    hi = builtin_min(hi, stopping_speed(start + box - p, a_max, d) - d_vel)
+                    lo = builtin_max(lo, -stopping_speed(p - start + box, a_max, d) - d_vel)
                 # Semi-implicit Euler: velocity first (the acceleration limit has the last word), then position.
-                new_err_v = _min(_max(_min(_max(target, lo), hi), err_v - a_max * d), err_v + a_max * d)
+                limited = builtin_min(builtin_max(target, lo), hi)
+                new_err_v = builtin_min(builtin_max(limited, err_v - a_max * d), err_v + a_max * d)
                 a = (new_err_v - err_v) / d
                 vel[e, b] = d_vel + new_err_v
                 p = p + d * vel[e, b]

@@ -13,10 +13,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+from .kernel_support import JIT
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def feasible_scale(base: np.ndarray, direction: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> float:
     """Largest s in [0, 1] with lower <= base + s direction <= upper elementwise (base assumed feasible), all (n,)."""
     scale = 1.0
@@ -31,7 +31,7 @@ def feasible_scale(base: np.ndarray, direction: np.ndarray, lower: np.ndarray, u
     return 0.0 if 0.0 > scale else scale
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def allocate_within(demand: np.ndarray, per_rotor: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                     matrix: np.ndarray, out: np.ndarray) -> None:
     """out (m, B) = matrix (m, 4) times each lane's demand (4, B) shrunk so that the n rotor forces per_rotor (n, 4)

@@ -17,8 +17,7 @@ import numba
 import numpy as np
 
 from .estimators.ekf_kernels import wrap_angle
-
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+from .kernel_support import JIT, builtin_max, builtin_min
 
 # The constants vector (:func:`constants`): rigid body, position gains, attitude gains.
 MASS, G, INERTIA = 0, 1, 2  # INERTIA..INERTIA + 2: Ixx, Iyy, Izz
@@ -34,19 +33,7 @@ def constants(params, position, attitude) -> np.ndarray:
                      attitude.rho, *attitude.max_angular_acceleration], dtype=float)
 
 
-@numba.njit(**_JIT)
-def _max(a: float, b: float) -> float:
-    """Builtin max(a, b): a unless b > a (so max(0.0, nan) is 0.0 and max(nan, 0.0) nan)."""
-    return b if b > a else a
-
-
-@numba.njit(**_JIT)
-def _min(a: float, b: float) -> float:
-    """Builtin min(a, b): a unless b < a."""
-    return b if b < a else a
-
-
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def hypot(x: float, y: float) -> float:
     """CPython 3.11's math.hypot(x, y) (Modules/mathmodule.c, vector_norm), step for step: libm's hypot, which numba
     calls, differs from it in the last bit now and then."""
@@ -109,7 +96,7 @@ def hypot(x: float, y: float) -> float:
     return (h + x / (2.0 * h)) / scale
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def sig(x: float, a: float) -> tuple[float, bool]:
     """(|x|^a sign(x), whether |x|^a overflowed from a finite |x|: Python's ``**`` raises OverflowError there)."""
     base = abs(x)
@@ -117,7 +104,7 @@ def sig(x: float, a: float) -> tuple[float, bool]:
     return math.copysign(p, x), p == math.inf and base != math.inf
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def tilt_from_force(fx: float, fy: float, fz: float, yaw: float) -> tuple[float, float]:
     """(phi, theta) that point body z along the world force F at the yaw: b = Rz(yaw)^T F, phi = atan2(-b_y, b_z),
     theta = atan2(b_x, |(b_y, b_z)|)."""
@@ -127,7 +114,7 @@ def tilt_from_force(fx: float, fy: float, fz: float, yaw: float) -> tuple[float,
     return math.atan2(-by, fz), math.atan2(bx, hypot(by, fz))
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def body_torque(k: np.ndarray, sf: float, cf: float, st: float, ct: float, dphi: float, dtheta: float, dpsi: float,
                 ddphi: float, ddtheta: float, ddpsi: float) -> tuple[float, float, float]:
     """model.body_torque: tau = I (Theta xi_dd + Thetadot xi_dot) + omega x I omega (N m) for the Euler rates and
@@ -141,7 +128,7 @@ def body_torque(k: np.ndarray, sf: float, cf: float, st: float, ct: float, dphi:
     return a * v1 + (c - b) * w2 * w3, b * v2 + (a - c) * w3 * w1, c * v3 + (b - a) * w1 * w2
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _position_axis(state: np.ndarray, signals: np.ndarray, k: np.ndarray, b: int, i: int, dt: float
                    ) -> tuple[float, float]:
     """Axis i of the adaptive backstepping law at lane b: (d^ advanced by dt within +-d_max, the force F_i (N))."""
@@ -149,11 +136,11 @@ def _position_axis(state: np.ndarray, signals: np.ndarray, k: np.ndarray, b: int
     e1 = signals[i, b] - signals[12 + i, b]
     e2 = e_v + k[C1 + i] * e1
     d = state[2 + i, b]
-    d = _min(_max(d + dt * (k[GAMMA] * (e2 - k[SIGMA] * d)), -k[D_MAX]), k[D_MAX])
+    d = builtin_min(builtin_max(d + dt * (k[GAMMA] * (e2 - k[SIGMA] * d)), -k[D_MAX]), k[D_MAX])
     return d, k[MASS] * (signals[24 + i, b] - k[C1 + i] * e_v - e1 - k[C2 + i] * e2) - d
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _attitude_axis(k: np.ndarray, i: int, e: float, e_dot: float, xi_d_ddot: float) -> tuple[float, bool]:
     """Axis i of the NFTSMC: (the commanded Euler acceleration within +-max_angular_acceleration, whether a power
     overflowed) for the error e (wrapped for yaw), its rate e_dot and the filtered command's acceleration."""
@@ -170,7 +157,7 @@ def _attitude_axis(k: np.ndarray, i: int, e: float, e_dot: float, xi_d_ddot: flo
     # Stay inside what the rotors can deliver: a saturated NFTSMC loses its reaching property and drags the position
     # loop with it.
     bound = k[ACC_MAX + i]
-    return _min(_max(cmd, -bound), bound), o1 or o2 or o3 or (p4 == math.inf and base != math.inf) or o5
+    return builtin_min(builtin_max(cmd, -bound), bound), o1 or o2 or o3 or (p4 == math.inf and base != math.inf) or o5
 
 
 # Where Python's float math raises and these give inf or nan (FlightController.update raises for one run, as its
@@ -179,19 +166,19 @@ OVERFLOW = 1  # a power overflowed from finite values (``**``: OverflowError, af
 DOMAIN = 2  # sin or cos of an infinite angle (ValueError, after t and d^ were advanced, before the tilt filter)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _lane(state: np.ndarray, signals: np.ndarray, first: bool, k: np.ndarray, b: int, out: np.ndarray) -> int:
     """One lane's update (control.py's docstring) into out[:, b] (:func:`update`'s layout); returns 0, or DOMAIN or
     OVERFLOW where Python's math would raise (DOMAIN first: its sines come before the powers)."""
     t = state[0, b]
-    dt = 0.0 if first else _max(0.0, t - state[1, b])
+    dt = 0.0 if first else builtin_max(0.0, t - state[1, b])
     out[4, b] = t
     m, g = k[MASS], k[G]
     out[5, b], fx = _position_axis(state, signals, k, b, 0, dt)
     out[6, b], fy = _position_axis(state, signals, k, b, 1, dt)
     out[7, b], fz = _position_axis(state, signals, k, b, 2, dt)
     # Keep thrust up and tilt bounded: scale the horizontal demand, never the vertical.
-    fz = _max(fz + m * g, 0.2 * m * g)
+    fz = builtin_max(fz + m * g, 0.2 * m * g)
     horizontal = hypot(fx, fy)
     limit = k[TAN_TILT] * fz
     if horizontal > limit:
@@ -201,7 +188,7 @@ def _lane(state: np.ndarray, signals: np.ndarray, first: bool, k: np.ndarray, b:
     sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
     sp, cp = math.sin(psi), math.cos(psi)
     # T = F . (R e3): thrust along the current body z.
-    thrust = _max(0.0, fx * (cp * st + sp * sf * ct) + fy * (sp * st - cp * sf * ct) + fz * (cf * ct))
+    thrust = builtin_max(0.0, fx * (cp * st + sp * sf * ct) + fy * (sp * st - cp * sf * ct) + fz * (cf * ct))
     # Command filter on (phi, theta), critically damped; semi-implicit Euler keeps it stable for wn dt up to ~1.
     cmd0, cmd1 = tilt_from_force(fx, fy, fz, yaw)
     wn = k[WN]
@@ -226,7 +213,7 @@ def _lane(state: np.ndarray, signals: np.ndarray, first: bool, k: np.ndarray, b:
     return OVERFLOW if o0 or o1 or o2 else 0
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def update(state: np.ndarray, signals: np.ndarray, first: bool, k: np.ndarray, out: np.ndarray) -> None:
     """FlightController.update per lane, into out (13, B): [T, tau] (4), the running state after it (8) and the
     status (0, DOMAIN or OVERFLOW); from state (9, B): [t of this update, the running state [last t, d^, tilt filter

@@ -14,10 +14,10 @@ import math
 import numba
 import numpy as np
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+from .kernel_support import JIT
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def body_z_and_torque(qw, qx, qy, qz, mx, my, mz) -> tuple:
     """(R e3, R^T m) for the unit quaternion q (body -> world) and a world torque m: body z in world and the torque
     in body axes."""
@@ -28,7 +28,7 @@ def body_z_and_torque(qw, qx, qy, qz, mx, my, mz) -> tuple:
     return zx, zy, zz, r00 * mx + r10 * my + r20 * mz, r01 * mx + r11 * my + r21 * mz, zx * mx + zy * my + zz * mz
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def body_torque(q: np.ndarray, m: np.ndarray) -> np.ndarray:
     """R^T m per lane: world torques m (3, B) in body axes for unit quaternions q (4, B) (body -> world)."""
     out = np.empty(m.shape)
@@ -38,7 +38,7 @@ def body_torque(q: np.ndarray, m: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _derivative_lane(x: np.ndarray, u: np.ndarray, w: np.ndarray, body: np.ndarray, b: int, out: np.ndarray) -> None:
     """out (13,) = d/dt of x (13,) under u[:, b] and the world wrench w[:, b], with lane b's body."""
     m, g, ia, ib, ic = body[0, b], body[1, b], body[2, b], body[3, b], body[4, b]
@@ -57,7 +57,7 @@ def _derivative_lane(x: np.ndarray, u: np.ndarray, w: np.ndarray, body: np.ndarr
     out[12] = (u[3, b] + bz - (ib - ia) * p_ * q_) / ic
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def derivative(x: np.ndarray, u: np.ndarray, w: np.ndarray, body: np.ndarray) -> np.ndarray:
     """d/dt of the states x (13, B) under u (4, B) and world wrenches w (6, B): (13, B)."""
     out = np.empty(x.shape)
@@ -69,7 +69,7 @@ def derivative(x: np.ndarray, u: np.ndarray, w: np.ndarray, body: np.ndarray) ->
     return out
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def rk4(x: np.ndarray, u: np.ndarray, wrenches: np.ndarray, body: np.ndarray, h: float) -> np.ndarray:
     """Classical RK4 of x (13, B) over len(wrenches) // 2 substeps of h s with u (4, B) held; wrenches
     (2 n + 1, 6, B): the world wrench at t, t + h/2, t + h, t + 3h/2, ... Returns the state (13, B), its quaternion

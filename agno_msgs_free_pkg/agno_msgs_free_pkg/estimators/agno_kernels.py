@@ -19,7 +19,7 @@ import math
 import numba
 import numpy as np
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")  # numpy's error model: 1/0 is inf, no exception
+from ..kernel_support import JIT
 
 # Rows of the state (see the module docstring).
 ESTIMATE, FILTERED, INTEGRAL, RATES, INERTIA, KAPPA, TAU_C = 0, 6, 12, 18, 24, 29, 30
@@ -49,7 +49,7 @@ def constants(params, config) -> np.ndarray:
     return values
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _max_eigenvalue(j11: float, j13: float, j22: float, j23: float, j33: float, two: float) -> float:
     """Largest eigenvalue of the symmetric J (closed form for 3x3 symmetric matrices). The squares are x ** two with
     two = 2.0 given at run time: CPython's x ** 2 is libm's pow, which differs from x * x in the last bit about once
@@ -68,7 +68,7 @@ def _max_eigenvalue(j11: float, j13: float, j22: float, j23: float, j33: float, 
     return q + 2 * p * math.cos(math.acos(r) / 3) * (1.0 if p2 > 1e-30 else 0.0)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def max_eigenvalues(j: np.ndarray, two: float) -> np.ndarray:
     """:func:`_max_eigenvalue` per lane of j (5, B) = (J11, J13, J22, J23, J33); two: TWO."""
     out = np.empty(j.shape[1])
@@ -77,7 +77,7 @@ def max_eigenvalues(j: np.ndarray, two: float) -> np.ndarray:
     return out
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _solve_inertia(j11: float, j13: float, j22: float, j23: float, j33: float, v1: float, v2: float,
                    v3: float) -> tuple:
     """x with [[j11, 0, j13], [0, j22, j23], [j13, j23, j33]] x = v (block elimination of the zero)."""
@@ -85,7 +85,7 @@ def _solve_inertia(j11: float, j13: float, j22: float, j23: float, j33: float, v
     return (v1 - j13 * x3) / j11, (v2 - j23 * x3) / j22, x3
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _apply_gain(momentum: bool, m: float, kappa: float, j: tuple, v: tuple) -> tuple:
     """kappa v (paper) or the momentum M(eta) v (bandwidth, whose gains act in :func:`_observer_step`); v: 6 values,
     j = (J11, J13, J22, J23, J33)."""
@@ -96,7 +96,7 @@ def _apply_gain(momentum: bool, m: float, kappa: float, j: tuple, v: tuple) -> t
             j13 * v[3] + j23 * v[4] + j33 * v[5])
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _observer_step(c: np.ndarray, dt: float, kappa: float, j: tuple, step: tuple, n: tuple, x: np.ndarray,
                    lane: int) -> None:
     """T^_{k-1} -> T^_k (and z, damped bandwidth form) in place in the lane of x, from step = K_{k-1} (eta_dot_k -
@@ -142,7 +142,7 @@ def _observer_step(c: np.ndarray, dt: float, kappa: float, j: tuple, step: tuple
         x[ESTIMATE + 3 + i, lane] = rhs[3 + i] + dt * kappa * rot[i]
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _observe(x: np.ndarray, z: np.ndarray, c: np.ndarray, first: bool, lane: int, out: np.ndarray) -> None:
     """One lane of :func:`update`."""
     m, a, b, cz = c[MASS], c[IXX], c[IYY], c[IZZ]
@@ -213,7 +213,7 @@ def _observe(x: np.ndarray, z: np.ndarray, c: np.ndarray, first: bool, lane: int
     out[3, lane], out[4, lane], out[5, lane] = ct * g1 - st * g3p / cf, g2, st * g1 + ct * g3p / cf
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def update(x: np.ndarray, z: np.ndarray, c: np.ndarray, first: bool) -> np.ndarray:
     """One AGNO update per lane: advances the state x (31, B) in place by the sample z = [eta, eta_dot, u, dt]
     (17, B; dt (s) since the last sample) and returns the output [f_ex world (N), M_body (N m)] (6, B); c:

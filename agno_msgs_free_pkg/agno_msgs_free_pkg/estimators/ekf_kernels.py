@@ -20,35 +20,35 @@ import math
 import numba
 import numpy as np
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")  # numpy's error model: 1/0 is inf, no exception
+from ..kernel_support import JIT
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _theta_inv(ct: float, st: float, cf: float, tf: float, v1: float, v2: float, v3: float) -> tuple:
     """Theta^-1 v (det Theta = cos phi; tf = tan phi)."""
     return ct * v1 + st * v3, v2 + tf * (st * v1 - ct * v3), (ct * v3 - st * v1) / cf
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def theta_inv_t(ct: float, st: float, cf: float, tf: float, v1: float, v2: float, v3: float) -> tuple:
     """Theta^-T v: the body torque of a generalized torque v."""
     return ct * v1 + st * (tf * v2 - v3 / cf), v2, st * v1 + ct * (v3 / cf - tf * v2)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _gyro(ka, kb, kc, w1, w2, w3, v1, v2, v3) -> tuple:
     """I^-1 d(omega x I omega)/d(omega) v (ka = (c - b) / a, ...)."""
     return ka * (w2 * v3 + w3 * v2), kb * (w3 * v1 + w1 * v3), kc * (w1 * v2 + w2 * v1)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _column(ct, st, cf, tf, u1, u2, u3) -> tuple:
     """-Theta^-1 u."""
     s13 = st * u1 - ct * u3
     return -ct * u1 - st * u3, -u2 - tf * s13, s13 / cf
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _acceleration_lane(x: np.ndarray, u: np.ndarray, lane: int, body: np.ndarray, acc: np.ndarray,
                        values: np.ndarray) -> None:
     """eta_dd (acc, 6) and the 33 state-dependent entries of d(eta_dd)/dx (values, in ekf.py's _JAC_ROWS/_JAC_COLS
@@ -122,7 +122,7 @@ def _acceleration_lane(x: np.ndarray, u: np.ndarray, lane: int, body: np.ndarray
             values[9 + 8 * row + k] = rows[row][k]
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def acceleration(x: np.ndarray, u: np.ndarray, body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(eta_dd (6, B), the 33 Jacobian entries (33, B)) at x (18, B) and u (4, B): :func:`_acceleration_lane` per
     lane (ekf.acceleration_jacobian's kernel)."""
@@ -135,7 +135,7 @@ def acceleration(x: np.ndarray, u: np.ndarray, body: np.ndarray) -> tuple[np.nda
     return acc, values
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def taylor(x: np.ndarray, u: np.ndarray, dt: np.ndarray, body: np.ndarray,
            f_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The EKF's state step per lane (ekf.py's docstring): (x+ (18, B), F = df/dx (B, 18, 18)) from x (18, B) and u
@@ -170,7 +170,7 @@ def taylor(x: np.ndarray, u: np.ndarray, dt: np.ndarray, body: np.ndarray,
     return x_next, f
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def wrench_output(x: np.ndarray) -> np.ndarray:
     """The EKF's output per lane of x (18, B): [w[:3], Theta^-T w[3:]] = [f_ex world (N), M_body (N m)] at the
     estimated attitude, (6, B)."""
@@ -183,7 +183,7 @@ def wrench_output(x: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _transition_rows(f: np.ndarray, d: float, g: np.ndarray, phi: np.ndarray) -> None:
     """phi[:12] = rows 0..11 of Phi = 1 + F (d 1 + d^2/2 F) for one lane's F (18, 18); rows 12..17 of F are 0
     (w is a random walk), so those rows of Phi are the identity. g (18, 18) is scratch."""
@@ -201,7 +201,7 @@ def _transition_rows(f: np.ndarray, d: float, g: np.ndarray, phi: np.ndarray) ->
         phi[i, i] += 1.0
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def transition(f: np.ndarray, dt: np.ndarray) -> np.ndarray:
     """Phi (B, 18, 18) of F (B, 18, 18) over dt (B,) s: the EKF's state transition (ekf.py's docstring)."""
     phi = np.zeros(f.shape)
@@ -213,7 +213,7 @@ def transition(f: np.ndarray, dt: np.ndarray) -> np.ndarray:
     return phi
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _cholesky_solve(s: np.ndarray, low: np.ndarray, x: np.ndarray) -> bool:
     """x (12, 19) = S^-1 x by Cholesky S = L L^T (low: scratch for L); False (x untouched) if S is not numerically
     positive definite."""
@@ -244,7 +244,7 @@ def _cholesky_solve(s: np.ndarray, low: np.ndarray, x: np.ndarray) -> bool:
     return True
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def _lu_solve(s: np.ndarray, work: np.ndarray, x: np.ndarray) -> None:
     """x (12, 19) = S^-1 x by Gaussian elimination with partial pivoting (work: scratch for S); NaN if S is exactly
     singular (a lane gone to garbage fails alone)."""
@@ -276,7 +276,7 @@ def _lu_solve(s: np.ndarray, work: np.ndarray, x: np.ndarray) -> None:
             x[i, c] = acc / work[i, i]
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def predict_correct(p: np.ndarray, f: np.ndarray, dt: np.ndarray, q: np.ndarray, r: np.ndarray,
                     innovation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """One EKF covariance step per lane: (P+ (B, 18, 18), [K y (18), y^T S^-1 y] (B, 19)).
@@ -366,13 +366,13 @@ def predict_correct(p: np.ndarray, f: np.ndarray, dt: np.ndarray, q: np.ndarray,
     return p_plus, dx_nis
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def wrap_angle(a: float) -> float:
     """model.wrap_angle: a (rad) wrapped to (-pi, pi], with Python's float modulo."""
     return math.pi - (math.pi - a) % (2 * math.pi)
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT)
 def update(x: np.ndarray, p: np.ndarray, u: np.ndarray, z: np.ndarray, dt: np.ndarray, body: np.ndarray,
            f_index: np.ndarray, q: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One EKF update per lane (ekf.py's docstring): (x+ (18, B), P+ (B, 18, 18), NIS (B,), the output (6, B)) from
