@@ -168,11 +168,21 @@ def feasible_scale(base, direction, upper, lower=0.0) -> float:
 
 class CarrierActuators:
     """The paper's two quadrotors as a plant's actuators: per-UAV commands u_q (8,) -> the total [T, tau] they
-    produce after rotor saturation (RotorLimits, eq. 6)."""
+    produce after rotor saturation (RotorLimits, eq. 6), one compiled kernel (allocation_kernels.carrier_produced:
+    allocator.total(limits.produced(u_q)) to rounding)."""
 
     def __init__(self, params: VehicleParams = VehicleParams()) -> None:
         self.limits = RotorLimits(params)
         self.allocator = ControlAllocator(params)
 
     def produced(self, u_q: np.ndarray) -> np.ndarray:
-        return self.allocator.total(self.limits.produced(u_q))
+        """[T, tau] (4,) for u_q (8,); (4, B) for B lanes' u_q (8, B)."""
+        u_q = np.asarray(u_q, dtype=float)
+        columns = lanes.columns(u_q if u_q.ndim == 2 and len(u_q) == 8 else np.reshape(u_q, 8))
+        out = np.empty((4, columns.shape[1]))
+        _kernels().carrier_produced(columns, *self.matrices(), self.limits.max_rotor_thrust, out)
+        return out if u_q.ndim == 2 else out[:, 0]
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(to_rotors, from_rotors, gamma): the kernel's matrices (8x8, 8x8, 4x8)."""
+        return self.limits._to_rotors, self.limits._from_rotors, self.allocator.gamma

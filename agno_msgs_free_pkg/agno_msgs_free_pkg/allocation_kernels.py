@@ -6,6 +6,10 @@ the scalar expressions of the Python forms they replaced (ControlAllocator.alloc
 Python floats: the same operations in the same order, builtin min/max), bit for bit, so a lane's bits do not depend
 on B. Why: three feasible-scale passes over 8 rotors and an 8x4 product cost ~15 us per call for one run in Python
 floats, and ~1 us per lane in numpy calls on (B,) arrays (now ~2.5 us and ~0.08 us).
+
+:func:`carrier_produced` is the carrier's actuators (CarrierActuators.produced): the rotor forces of the commands,
+clipped, and the total they produce. Its sums run in column order (numpy's matrix products, BLAS, summed in another
+order, which is why one run and the lanes both call this kernel).
 """
 
 from __future__ import annotations
@@ -59,9 +63,41 @@ def allocate_within(demand: np.ndarray, per_rotor: np.ndarray, lower: np.ndarray
             out[j, b] = matrix[j, 0] * v0 + matrix[j, 1] * v1 + matrix[j, 2] * v2 + matrix[j, 3] * v3
 
 
+@numba.njit(**JIT)
+def _product_row(matrix: np.ndarray, i: int, v: np.ndarray) -> float:
+    """(matrix @ v)[i], summed in column order."""
+    total = 0.0
+    for j in range(len(v)):
+        total += matrix[i, j] * v[j]
+    return total
+
+
+@numba.njit(**JIT)
+def carrier_produced(u_q: np.ndarray, to_rotors: np.ndarray, from_rotors: np.ndarray, gamma: np.ndarray, top: float,
+                     out: np.ndarray) -> None:
+    """out (4, B) = gamma @ (from_rotors @ F) per lane: the total [T, tau] the per-UAV commands u_q (8, B) produce,
+    F = to_rotors @ u_q clipped to [0, top] per rotor (N; a NaN force stays NaN, as np.maximum/minimum keep it)."""
+    n, m = len(to_rotors), len(from_rotors)
+    command, forces, per_uav = np.empty(u_q.shape[0]), np.empty(n), np.empty(m)
+    for b in range(u_q.shape[1]):
+        command[:] = u_q[:, b]
+        for i in range(n):
+            f = _product_row(to_rotors, i, command)
+            if f < 0.0:
+                f = 0.0
+            if f > top:
+                f = top
+            forces[i] = f
+        for i in range(m):
+            per_uav[i] = _product_row(from_rotors, i, forces)
+        for i in range(len(gamma)):
+            out[i, b] = _product_row(gamma, i, per_uav)
+
+
 def warm_up() -> None:
     """Load (or, the first time, compile) :func:`allocate_within` and :func:`feasible_scale` (which allocation's
     feasible_scale calls from Python) for the argument types allocation.py passes, on one dummy lane."""
     ones = np.ones(8)
     allocate_within(np.zeros((4, 1)), np.ones((8, 4)), np.zeros(8), ones, np.ones((8, 4)), np.empty((8, 1)))
     feasible_scale(np.zeros(8), ones, np.zeros(8), ones)
+    carrier_produced(np.zeros((8, 1)), np.eye(8), np.eye(8), np.ones((4, 8)), 1.0, np.empty((4, 1)))

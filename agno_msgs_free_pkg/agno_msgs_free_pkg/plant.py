@@ -219,11 +219,11 @@ class PlantState:
         return cls(x[0:3], x[3:6], x[6:10], x[10:13])
 
     def measurement(self) -> tuple[np.ndarray, np.ndarray]:
-        """(eta(), eta_dot()) with one quaternion -> Euler conversion."""
-        rows = (lanes if self.position.ndim > 1 else lanes.floats).rows
-        xi = euler_from_quaternion(rows(self.quaternion))
-        return (np.concatenate([self.position, xi]),
-                np.concatenate([self.velocity, body_rates_to_euler_rates(xi, rows(self.body_rate))]))
+        """(eta(), eta_dot()), compiled (plant_kernels.measurement: one quaternion -> Euler conversion)."""
+        x = lanes.columns(self.as_vector())
+        eta, eta_dot = np.empty((6, x.shape[1])), np.empty((6, x.shape[1]))
+        _kernels().measurement(x, eta, eta_dot)
+        return (eta, eta_dot) if self.position.ndim > 1 else (eta[:, 0], eta_dot[:, 0])
 
     @classmethod
     def at_rest(cls, eta: np.ndarray | None = None) -> PlantState:

@@ -14,7 +14,7 @@ import math
 import numba
 import numpy as np
 
-from .kernel_support import JIT
+from .kernel_support import JIT, builtin_max, builtin_min
 
 
 @numba.njit(**JIT)
@@ -100,6 +100,33 @@ def rk4(x: np.ndarray, u: np.ndarray, wrenches: np.ndarray, body: np.ndarray, h:
     return out
 
 
+@numba.njit(**JIT)
+def measure_lane(x: np.ndarray, b: int, eta: np.ndarray, eta_dot: np.ndarray) -> None:
+    """eta (6,) and eta_dot (6,) of lane b of the states x (13, B): position and ZXY Euler angles, world velocity
+    and Euler rates (model.euler_from_quaternion and body_rates_to_euler_rates, the same float operations)."""
+    w, qx, qy, qz = x[6, b], x[7, b], x[8, b], x[9, b]
+    r21 = 2 * (qy * qz + w * qx)
+    phi = math.asin(builtin_max(-1.0, builtin_min(1.0, r21)))
+    theta = math.atan2(-2 * (qx * qz - w * qy), 1 - 2 * (qx * qx + qy * qy))
+    psi = math.atan2(-2 * (qx * qy - w * qz), 1 - 2 * (qx * qx + qz * qz))
+    sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+    w1, w2, w3 = x[10, b], x[11, b], x[12, b]
+    psi_dot = (ct * w3 - st * w1) / cf
+    for i in range(3):
+        eta[i], eta_dot[i] = x[i, b], x[3 + i, b]
+    eta[3], eta[4], eta[5] = phi, theta, psi
+    eta_dot[3], eta_dot[4], eta_dot[5] = ct * w1 + st * w3, w2 - sf * psi_dot, psi_dot
+
+
+@numba.njit(**JIT)
+def measurement(x: np.ndarray, eta: np.ndarray, eta_dot: np.ndarray) -> None:
+    """eta (6, B) and eta_dot (6, B) of the states x (13, B) (:func:`measure_lane` per lane)."""
+    a, d = np.empty(6), np.empty(6)
+    for b in range(x.shape[1]):
+        measure_lane(x, b, a, d)
+        eta[:, b], eta_dot[:, b] = a, d
+
+
 def warm_up() -> None:
     """Load (or, the first time, compile) the kernels a plant's step and true_wrench call, for the argument types
     plant.py passes, on one dummy lane (derivative, for the component view, loads when first called)."""
@@ -107,3 +134,4 @@ def warm_up() -> None:
     x[6] = 1.0
     rk4(x, np.zeros((4, 1)), np.zeros((5, 6, 1)), body, 0.005)
     body_torque(x[6:10].copy(), np.zeros((3, 1)))
+    measurement(x, np.empty((6, 1)), np.empty((6, 1)))

@@ -16,7 +16,7 @@ from a YAML file: :func:`load_scenario`, in this shape::
 
 from __future__ import annotations
 
-import bisect
+import functools
 import math
 import numbers
 from dataclasses import dataclass
@@ -116,8 +116,6 @@ class Scenario:
                 raise ValueError(f"scenario {self.name!r}: field 'phases[{i}]': need t_start < t_end, "
                                  f"got {start}, {end}")
         object.__setattr__(self, "_table", table)
-        object.__setattr__(self, "_times", table[:, 0].tolist())
-        object.__setattr__(self, "_rows", table[:, 1:].tolist())
 
     @property
     def duration(self) -> float:
@@ -125,13 +123,12 @@ class Scenario:
 
     def wrench(self, t: float) -> np.ndarray:
         """[f_x, f_y, f_z, 0, 0, m_z] at time t (s): world force (N) and world torque (N m)."""
-        times, rows = self._times, self._rows
-        i = bisect.bisect_right(times, t)
-        if i == 0 or i == len(times):
-            fx, fy, fz, mz = rows[0] if i == 0 else rows[-1]
-        else:
-            fx, fy, fz, mz = _between(t, times[i - 1], times[i], rows[i - 1], rows[i])
-        return np.array([fx, fy, fz, 0.0, 0.0, mz])
+        return self.lanes(t)[:, 0]
+
+    @functools.cached_property
+    def lanes(self) -> PushLanes:
+        """This scenario's push as a PushLanes of one lane (the kernel's tables; built at the first push)."""
+        return PushLanes([self])
 
     def scaled(self, force: float, torque: float, name: str | None = None) -> Scenario:
         """The same profile with the forces times ``force`` and the torque times ``torque`` (> 0): paper70's pushes
@@ -150,40 +147,32 @@ class Scenario:
                         tuple(p for p in self.phases if p[0] < duration))
 
 
-def _between(t, t0, t1, row0, row1) -> list:
-    """The keyframe rows row0 at t0 and row1 at t1 linearly interpolated at t (floats, or lanes: lanes.py)."""
-    a = (t - t0) / (t1 - t0)
-    return [f + a * (g - f) for f, g in zip(row0, row1)]
-
-
 class PushLanes:
     """The pushes of B scenarios side by side (lanes.py): ``push(t)`` is the (6, B) array whose column b is
-    ``scenarios[b].wrench(t)``, the same values (the same interpolation, per lane)."""
+    ``scenarios[b].wrench(t)``, the same values: one compiled kernel (scenario_kernels.push) for both."""
 
     def __init__(self, scenarios) -> None:
         tables = [np.asarray(s.keyframes, dtype=float) for s in scenarios]
         size = max(len(table) for table in tables)
-        self._count = np.array([len(table) for table in tables])
-        self._times = np.full((len(tables), size), np.inf)  # inf pads: never <= t, as bisect_right counts
-        self._rows = np.zeros((len(tables), size, 4))
-        for b, table in enumerate(tables):
-            self._times[b, :len(table)] = table[:, 0]
-            self._rows[b, :len(table)] = table[:, 1:]
-            self._rows[b, len(table):] = table[-1, 1:]
-        self._start = np.arange(len(tables)) * size  # of each lane's table in the flattened ones
-        self._flat_times, self._flat_rows = self._times.reshape(-1), self._rows.reshape(-1, 4)
+        self.count = np.array([len(table) for table in tables], dtype=np.int64)
+        self.times, self.rows = np.zeros((len(tables), size)), np.zeros((len(tables), size, 4))
+        for b, table in enumerate(tables):  # lane b's entries past count[b] are never read
+            self.times[b, :len(table)], self.rows[b, :len(table)] = table[:, 0], table[:, 1:]
+        self._kernels = _kernels()
 
     def __call__(self, t: float) -> np.ndarray:
-        i = np.count_nonzero(self._times <= t, axis=1)  # bisect_right per lane
-        inside = (i > 0) & (i < self._count)
-        before, after = self._start + np.maximum(i - 1, 0), self._start + np.minimum(i, self._count - 1)
-        t0, t1 = self._flat_times[before], self._flat_times[after]
-        row0, row1 = self._flat_rows[before].T, self._flat_rows[after].T
-        # Outside the table the row at its end holds (row0 = row1 there); t1 is moved off t0 only to keep the
-        # unused quotient finite.
-        out = np.zeros((6, len(i)))
-        out[[0, 1, 2, 5]] = np.where(inside, _between(t, t0, np.where(inside, t1, t0 + 1.0), row0, row1), row0)
+        out = np.empty((6, len(self.count)))
+        self._kernels.push(self.times, self.rows, self.count, float(t), out)
         return out
+
+
+@functools.cache
+def _kernels():
+    """The compiled push (scenario_kernels), imported and loaded when the first scenario is built (~0.01 s with
+    numba's cache, ~1 s on a fresh install, which compiles it)."""
+    from . import scenario_kernels
+    scenario_kernels.warm_up()
+    return scenario_kernels
 
 
 HUMAN_MARGIN = 1.5

@@ -26,6 +26,7 @@ arrived (NaN before the first).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -42,7 +43,7 @@ from .estimators.base import check_sample, refused_lanes
 from .faults import DelayLine, EstimatorLinks, FaultConfig, OdometryLatency
 from .metrics import world_channels
 from .model import VehicleParams, hover_input
-from .plant import PlantState, RigidBodyPlant, RotorErrors
+from .plant import PlantState, RigidBodyPlant, RotorErrors, ShiftingCom
 from .scenarios import MeasurementNoise, PushLanes, Scenario, add_noise
 from .vehicles import RigidBodyParams, RotorAllocator, Vehicle, scaled_controller_gains
 
@@ -63,7 +64,7 @@ class SimulationLog:
     link_stats[name]: with faults, the node model's counts (faults.NodeModel.stats: samples, withheld,
     re-initializations, exact/stale pairs, longest gap in s between published estimates), else empty;
     odometry_stamp: stamp (s) of the newest odometry sample the estimators and the controller had by t_k (= t
-    without latency, NaN before the first arrival).
+    without latency, NaN before the first arrival); compiled: whether the loop ran as one kernel (loop_kernels).
     """
 
     scenario: str
@@ -83,6 +84,7 @@ class SimulationLog:
     phases: tuple[tuple[float, float, str], ...] = ()
     link_stats: dict[str, dict[str, float]] = field(default_factory=dict)
     odometry_stamp: np.ndarray | None = None
+    compiled: bool = False
 
     def arrays(self) -> dict[str, np.ndarray]:
         """Flat name -> array mapping (for NPZ/CSV)."""
@@ -130,7 +132,7 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
                     model: VehicleParams | None = None, driver_offset=None,
                     com_offset=(0.0, 0.0, 0.0), body: RigidBodyParams | None = None,
                     rotor_errors: RotorErrors | None = None, latency: OdometryLatency | None = None,
-                    latency_rng: np.random.Generator | None = None) -> SimulationLog:
+                    latency_rng: np.random.Generator | None = None, compiled: bool = True) -> SimulationLog:
     """Run ``scenario`` in closed loop; see the module docstring. rng is required when noise is given,
     fault_rng (its own stream, so faults leave the noise draws unchanged) when faults are. ``params`` is the
     plant: the paper's carrier (model.VehicleParams) or any vehicles.Vehicle with rotors (its rotors are then the
@@ -144,7 +146,9 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
     rotors and geometry stay: a payload heavier or distributed otherwise); ``rotor_errors`` (plant.RotorErrors) what
     the rotors really produce. ``latency`` (faults.OdometryLatency; jitter needs ``latency_rng``, its own stream): the
     odometry pipeline's delay (module docstring); it is refused together with faults (their links model a node's own
-    view, not a late pipeline)."""
+    view, not a late pipeline). ``compiled``: run the loop as one kernel (loop_kernels: the same bits, without the
+    Python around each part) where it covers the run (the carrier, no faults, latency, rotor errors or dead band);
+    False runs it in Python, as every other run does."""
     if faults is not None and fault_rng is None:
         raise ValueError("run_closed_loop: faults need a fault_rng (numpy.random.Generator)")
     if faults is not None and latency is not None:
@@ -185,7 +189,10 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
     # Before the first odometry arrives (latency only) nothing has an estimate and the controller holds hover.
     newest, stamp = {name: np.zeros(6) for name in names}, np.nan
     ref, u_q = filt.reference(), allocator.allocate_within(hover_input(assumed))
-    for k in range(steps):
+    done = (compiled and faults is None and latency is None and rotor_errors is None and not isinstance(params, Vehicle)
+            and not filt._dead_band and _run_compiled(loop, bank, names.index(driver), offset, filt, controller,
+                                                      allocator, u, u_q, dt, steps, progress, cols, est, cost))
+    for k in range(0 if done else steps):
         t = k * dt
         eta, eta_dot, eta_m, eta_dot_m = loop.measure()
         truth = plant.true_wrench(scenario.wrench)
@@ -214,6 +221,8 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
             links.send_control(t, u)
         if progress is not None:
             progress((k + 1) / steps)
+    if done:
+        stamps = np.arange(steps) * dt
     lost = ~np.all(np.isfinite(cols["eta"]), axis=1) | np.any(np.abs(cols["eta"][:, 3:5]) > MAX_TILT, axis=1)
     if lost.any():
         k = int(np.argmax(lost))
@@ -228,8 +237,81 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
     world = {name: world_channels(est[name].T, cols["eta_meas"][:, 3:].T).T for name in names}
     return SimulationLog(scenario.name, driver, np.arange(steps) * dt, estimates=est, estimates_world=world,
                          us_per_step={name: 1e6 * c / steps for name, c in cost.items()},
-                         phases=scenario.phases, **cols, odometry_stamp=stamps,
+                         phases=scenario.phases, **cols, odometry_stamp=stamps, compiled=done,
                          link_stats={} if links is None else {n: node.stats() for n, node in links.nodes.items()})
+
+
+PROGRESS_STEPS = 500  # steps per compiled call when progress is reported
+
+
+@functools.cache
+def _loop_kernels():
+    """The compiled loop (loop_kernels), loaded at the first compiled run (numba compiles it and the kernels it calls
+    on a fresh install)."""
+    from . import loop_kernels
+    return loop_kernels
+
+
+def _run_compiled(loop: MeasuredPlant, bank: dict, driver: int, offset: np.ndarray, filt: AdmittanceFilter,
+                  controller: FlightController, allocator: ControlAllocator, u: np.ndarray, u_q: np.ndarray,
+                  dt: float, steps: int, progress, cols: dict, est: dict, cost: dict) -> bool:
+    """run_closed_loop's step loop (no faults or latency) as loop_kernels.run: fills cols, est (every row) and cost
+    (s) and returns True; False, with the objects and the noise stream as they were, where the kernel does not cover
+    the run (an estimator it does not know) or stopped (the Python loop then raises what it raises)."""
+    from .estimators.agno import AdaptiveGainObserver
+    from .estimators.ekf import _F_INDEX, ExtendedKalmanFilter
+    estimators = list(bank.values())
+    if not all(type(e) in (AdaptiveGainObserver, ExtendedKalmanFilter) for e in estimators):
+        return False
+    kernels, plant, scenario = _loop_kernels(), loop.plant, loop.scenario
+    agno = [(row, e) for row, e in enumerate(estimators) if type(e) is AdaptiveGainObserver]
+    ekf = [(row, e) for row, e in enumerate(estimators) if type(e) is ExtendedKalmanFilter]
+    com = plant.com_offset
+    shifting = isinstance(com, ShiftingCom)
+    com_row = np.array([*com.start[:2], *com.end[:2], com.t0, com.ramp] if shifting else [*com[:2], *com[:2], 0, 0],
+                       dtype=float)
+    rng_state = None if loop.noise is None else loop.rng.bit_generator.state
+    normals = np.zeros((0, 12)) if loop.noise is None else loop.rng.standard_normal((steps, 12))
+    push = scenario.lanes
+    states = {"x": np.ascontiguousarray(plant.state.as_vector()[:, None]), "clock": np.array([plant.time]),
+              "agno_x": np.zeros((len(agno), 31, 1)), "ekf_x": np.zeros((len(ekf), 18, 1)),
+              "ekf_p": np.zeros((len(ekf), 1, 18, 18)), "pos": filt._pos[:, None].copy(),
+              "vel": filt._vel[:, None].copy(), "acc": filt._acc[:, None].copy(), "control": np.zeros((9, 1)),
+              "u": np.array(u, dtype=float), "u_q": np.array(u_q, dtype=float)[:, None]}
+    ints = lambda rows: np.array(rows, dtype=np.int64)  # noqa: E731
+    rec, out, cycles = np.zeros((steps, 40)), np.zeros((len(estimators), steps, 6)), np.zeros(len(estimators))
+    args = (plant.substeps, states["x"], states["clock"], plant._constants, *plant.actuators.matrices(),
+            plant.actuators.limits.max_rotor_thrust, com_row, shifting, push.times, push.rows, push.count, normals,
+            np.zeros(12) if loop.noise is None else loop.noise.sigmas(),
+            np.array([e._constants.values for _, e in agno]).reshape(len(agno), -1), states["agno_x"],
+            ints([row for row, _ in agno]),
+            np.array([e._constants.q for _, e in ekf]).reshape(len(ekf), 18),
+            np.array([e._constants.r for _, e in ekf]).reshape(len(ekf), 12),
+            np.array([e._constants.p0 for _, e in ekf]).reshape(len(ekf), 18, 18),
+            np.array([e._constants.body for _, e in ekf]).reshape(len(ekf), 5), _F_INDEX, states["ekf_x"],
+            states["ekf_p"], ints([row for row, _ in ekf]), driver, offset, states["pos"], states["vel"],
+            states["acc"], filt._constants.table, filt._constants.at_start, controller._constants.k,
+            states["control"], allocator._per_rotor, allocator._lower, allocator._upper, allocator.matrix,
+            states["u"], states["u_q"], rec, out, cycles)
+    chunk = steps if progress is None else PROGRESS_STEPS
+    start_cycles, start = kernels.cycle_count(), time.perf_counter()
+    for begin in range(0, steps, chunk):
+        status, _ = kernels.run(begin, min(begin + chunk, steps), dt, *args)
+        if status != kernels.OK:
+            if rng_state is not None:
+                loop.rng.bit_generator.state = rng_state
+            return False
+        if progress is not None:
+            progress(min(begin + chunk, steps) / steps)
+    per_cycle = (time.perf_counter() - start) / max(kernels.cycle_count() - start_cycles, 1)
+    for key, first in (("eta", 0), ("eta_dot", 6), ("eta_meas", 12), ("eta_dot_meas", 18), ("reference", 28),
+                       ("truth", 34)):
+        cols[key][:] = rec[:, first:first + 6]
+    cols["u"][:] = rec[:, 24:28]
+    for row, name in enumerate(bank):
+        est[name][:] = out[row]
+        cost[name] = float(cycles[row] * per_cycle)
+    return True
 
 
 # ------------------------------------------------------------------------------------------------ lanes

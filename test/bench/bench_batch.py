@@ -1,7 +1,8 @@
 """agno-batch speed: one closed-loop run, runs flown as lanes, and whole batches on each engine, side by side.
 
 * single run: noisy paper70 (70 s), agno, agno_tuned and ekf, driver agno, in this process (one core): x real time,
-  after a 0.1-s run that loads the EKF's compiled kernels (its time is printed too).
+  after a 0.1-s run that loads the compiled kernels (its time is printed too); run_closed_loop's compiled loop
+  (loop_kernels) and its Python loop (compiled=False) side by side, and whether their logs are bit-identical.
 * lanes: the published robustness study's runs (studies/robustness.yaml: random pushes, every perturbation) cut to
   --lane-duration s, flown by simulation.run_lanes B at a time in this process (one core), for several B, against the
   same runs flown one by one with run_closed_loop (batch.run_one): aggregate x real time and the speed-up.
@@ -54,9 +55,16 @@ def main() -> int:
     start = time.perf_counter()
     log = run_closed_loop(scenario, ESTIMATORS, noise=MeasurementNoise(), rng=np.random.default_rng(0))
     wall = time.perf_counter() - start
-    costs = ", ".join(f"{n} {log.us_per_step[n]:.0f}" for n in ESTIMATORS)
-    print(f"single run: paper70 {scenario.duration:g} s, {'+'.join(ESTIMATORS)}, one core: {wall:.2f} s wall = "
-          f"{scenario.duration / wall:.1f}x real time (estimator us/step: {costs})")
+    start = time.perf_counter()
+    python = run_closed_loop(scenario, ESTIMATORS, noise=MeasurementNoise(), rng=np.random.default_rng(0),
+                             compiled=False)
+    python_wall = time.perf_counter() - start
+    same = all(v.tobytes() == python.arrays()[k].tobytes() for k, v in log.arrays().items())
+    for what, seconds, run in (("compiled", wall, log), ("python", python_wall, python)):
+        costs = ", ".join(f"{n} {run.us_per_step[n]:.1f}" for n in ESTIMATORS)
+        print(f"single run ({what} loop): paper70 {scenario.duration:g} s, {'+'.join(ESTIMATORS)}, one core: "
+              f"{seconds:.3f} s wall = {scenario.duration / seconds:.1f}x real time (estimator us/step: {costs})")
+    print(f"compiled vs python loop: {python_wall / wall:.1f}x faster, bit-identical: {same}")
     study, _ = load_study("robustness")
     short = dataclasses.replace(study, duration=args.lane_duration)
     counts = [int(b) for b in args.lane_counts.split(",")]
