@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from agno_msgs_free_pkg.admittance import AdmittanceConfig
 from agno_msgs_free_pkg.estimators.base import check_sample
-from agno_msgs_free_pkg.model import VehicleParams
 from agno_msgs_free_pkg.faults import FaultConfig, LinkFaults, OdometryLatency
+from agno_msgs_free_pkg.model import VehicleParams
 from agno_msgs_free_pkg.plant import RotorErrors, ShiftingCom
 from agno_msgs_free_pkg.scenarios import MeasurementNoise, Scenario, get_scenario, random_pushes
 from agno_msgs_free_pkg.simulation import run_closed_loop
@@ -70,7 +70,8 @@ def test_progress_runs_the_kernel_in_chunks_with_the_same_bits():
 
 @pytest.mark.parametrize("extra", [
     dict(rotor_errors=RotorErrors((1.05, 0.97), 0.02)), dict(latency=OdometryLatency(0.01)),
-    dict(faults=FaultConfig(LinkFaults(drop=0.1)), fault_rng=np.random.default_rng(1)), dict(params=load_vehicle("crazyflie")),
+    dict(faults=FaultConfig(LinkFaults(drop=0.1)), fault_rng=np.random.default_rng(1)),
+    dict(params=load_vehicle("crazyflie")),
     dict(admittance=AdmittanceConfig(dead_band=(0.2, 0.2, 0.2, 0.05)))], ids=lambda extra: next(iter(extra)))
 def test_what_the_kernel_does_not_cover_runs_in_python(extra):
     scenario = PAPER.shortened(2.0)
