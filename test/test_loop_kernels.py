@@ -29,6 +29,11 @@ CASES = {
                      driver_offset=(0.1, -0.2, 0.05, 0.0, 0.0, 0.02)),
     "sliding payload": dict(scenario=PAPER, estimators=["agno", "ekf"], noise=MeasurementNoise(),
                             com_offset=ShiftingCom((0.0, 0.0, 0.0), (0.02, -0.01, 0.0), 3.0, 1.5)),
+    "rotor errors, latency": dict(scenario=RANDOM, estimators=["agno", "agno_tuned", "ekf"], noise=MeasurementNoise(),
+                                  rotor_errors=RotorErrors((1.04, 0.96), 0.03), latency=OdometryLatency(0.02)),
+    "late and jittered": dict(scenario=PAPER, estimators=["agno", "ekf"], noise=MeasurementNoise(),
+                              rotor_errors=RotorErrors((0.98, 1.01)), latency=OdometryLatency(0.013, 0.006),
+                              body=HEAVY),
     "payload jump, admittance": dict(scenario=RANDOM, estimators=["agno"], com_offset=ShiftingCom(
         (0.01, 0.0, 0.0), (-0.01, 0.02, 0.0), 4.0), admittance=AdmittanceConfig(mass=(2.0, 2.0, 2.0, 0.5))),
 }
@@ -36,6 +41,8 @@ CASES = {
 
 def run(compiled: bool, case: dict, **extra):
     rng = np.random.default_rng(11)
+    if "latency" in case:
+        extra["latency_rng"] = np.random.default_rng(12)
     log = run_closed_loop(**case, rng=rng, compiled=compiled, **extra)
     return log, rng
 
@@ -69,7 +76,6 @@ def test_progress_runs_the_kernel_in_chunks_with_the_same_bits():
 
 
 @pytest.mark.parametrize("extra", [
-    dict(rotor_errors=RotorErrors((1.05, 0.97), 0.02)), dict(latency=OdometryLatency(0.01)),
     dict(faults=FaultConfig(LinkFaults(drop=0.1)), fault_rng=np.random.default_rng(1)),
     dict(params=load_vehicle("crazyflie")),
     dict(admittance=AdmittanceConfig(dead_band=(0.2, 0.2, 0.2, 0.05)))], ids=lambda extra: next(iter(extra)))

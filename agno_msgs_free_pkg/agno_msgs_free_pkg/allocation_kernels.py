@@ -73,22 +73,38 @@ def _product_row(matrix: np.ndarray, i: int, v: np.ndarray) -> float:
 
 
 @numba.njit(**JIT)
+def _carrier_forces_lane(u_q: np.ndarray, b: int, to_rotors: np.ndarray, top: float, command: np.ndarray,
+                         forces: np.ndarray) -> None:
+    """forces (8,) = to_rotors @ u_q[:, b] clipped to [0, top] per rotor (N; a NaN stays NaN, as np.maximum and
+    np.minimum keep it); command (8,) is scratch."""
+    command[:] = u_q[:, b]
+    for i in range(len(to_rotors)):
+        f = _product_row(to_rotors, i, command)
+        if f < 0.0:
+            f = 0.0
+        if f > top:
+            f = top
+        forces[i] = f
+
+
+@numba.njit(**JIT)
+def carrier_forces(u_q: np.ndarray, to_rotors: np.ndarray, top: float, out: np.ndarray) -> None:
+    """out (8, B): the rotor forces of the per-UAV commands u_q (8, B), each clipped to [0, top] (N)."""
+    command, forces = np.empty(u_q.shape[0]), np.empty(len(to_rotors))
+    for b in range(u_q.shape[1]):
+        _carrier_forces_lane(u_q, b, to_rotors, top, command, forces)
+        out[:, b] = forces
+
+
+@numba.njit(**JIT)
 def carrier_produced(u_q: np.ndarray, to_rotors: np.ndarray, from_rotors: np.ndarray, gamma: np.ndarray, top: float,
                      out: np.ndarray) -> None:
     """out (4, B) = gamma @ (from_rotors @ F) per lane: the total [T, tau] the per-UAV commands u_q (8, B) produce,
-    F = to_rotors @ u_q clipped to [0, top] per rotor (N; a NaN force stays NaN, as np.maximum/minimum keep it)."""
-    n, m = len(to_rotors), len(from_rotors)
-    command, forces, per_uav = np.empty(u_q.shape[0]), np.empty(n), np.empty(m)
+    F their rotor forces (:func:`carrier_forces`)."""
+    command, forces, per_uav = np.empty(u_q.shape[0]), np.empty(len(to_rotors)), np.empty(len(from_rotors))
     for b in range(u_q.shape[1]):
-        command[:] = u_q[:, b]
-        for i in range(n):
-            f = _product_row(to_rotors, i, command)
-            if f < 0.0:
-                f = 0.0
-            if f > top:
-                f = top
-            forces[i] = f
-        for i in range(m):
+        _carrier_forces_lane(u_q, b, to_rotors, top, command, forces)
+        for i in range(len(from_rotors)):
             per_uav[i] = _product_row(from_rotors, i, forces)
         for i in range(len(gamma)):
             out[i, b] = _product_row(gamma, i, per_uav)
@@ -101,3 +117,4 @@ def warm_up() -> None:
     allocate_within(np.zeros((4, 1)), np.ones((8, 4)), np.zeros(8), ones, np.ones((8, 4)), np.empty((8, 1)))
     feasible_scale(np.zeros(8), ones, np.zeros(8), ones)
     carrier_produced(np.zeros((8, 1)), np.eye(8), np.eye(8), np.ones((4, 8)), 1.0, np.empty((4, 1)))
+    carrier_forces(np.zeros((8, 1)), np.eye(8), 1.0, np.empty((8, 1)))

@@ -272,7 +272,9 @@ class DelayLine:
         # FIFO: a sample never arrives before the one measured ahead of it.
         due = np.maximum.accumulate(now + round(config.latency * NS_PER_S) + extra)
         self.arrival = np.searchsorted(now, due, side="left")
-        self._bounds = np.searchsorted(self.arrival, np.arange(steps + 1), side="left").tolist()
+        # Samples bounds[k] .. bounds[k + 1] - 1 arrive at step k.
+        self.bounds = np.searchsorted(self.arrival, np.arange(steps + 1), side="left")
+        self._bounds = self.bounds.tolist()
 
     def arrived(self, k: int) -> range:
         return range(self._bounds[k], self._bounds[k + 1])

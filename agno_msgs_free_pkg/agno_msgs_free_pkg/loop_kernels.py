@@ -2,10 +2,10 @@
 kernels every part already runs (plant, push, measurement, estimators, admittance, controller, allocation), in the
 loop's order, so a run gives the bits of the Python loop (test_loop_kernels).
 
-It covers the common run: the paper's carrier (a VehicleParams plant, with or without another rigid body and a static
-or sliding CoM offset), with or without measurement noise (the normals drawn beforehand: the same stream), any AGNO
-or EKF estimators and a driver offset, the admittance without a dead band. Everything else (faults, latency, rotor
-errors, other vehicles, a dead band) runs the Python loop. A sample an estimator would refuse, or a controller
+It covers the paper's carrier (a VehicleParams plant, with or without another rigid body, a static or sliding CoM
+offset and rotor errors), with or without measurement noise (the normals drawn beforehand: the same stream) and
+odometry latency (faults.DelayLine's schedule), any AGNO or EKF estimators and a driver offset, the admittance without
+a dead band: every run of a robustness study. Faults, other vehicles and a dead band run the Python loop. A sample an estimator would refuse, or a controller
 update that Python's float math would raise on, stops the kernel with a status: the caller then runs the Python
 loop, which raises the same error.
 
@@ -25,13 +25,13 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from .admittance_kernels import update as admittance_update
-from .allocation_kernels import allocate_within, carrier_produced
+from .allocation_kernels import allocate_within, carrier_forces, carrier_produced
 from .control_kernels import update as control_update
 from .estimators.agno_kernels import update as agno_update
 from .estimators.ekf_kernels import update as ekf_update
 from .kernel_support import JIT
 from .model import SINGULAR_COS_PHI
-from .plant_kernels import body_z_and_torque, measure_lane, rk4
+from .plant_kernels import body_z_and_torque, measure_lane, rk4, rotor_acting
 from .scenario_kernels import push_lane
 
 OK, REFUSED, CONTROL_FAILED = 0, 1, 2  # statuses: the run finished; an estimator would refuse sample k; see above
@@ -72,10 +72,11 @@ def _plant_push(times, rows, count, t, out) -> None:
 
 
 @numba.njit(**JIT)
-def run(k_begin: int, k_end: int, dt: float, substeps: int,
+def run(k_begin: int, k_end: int, dt: float, substeps: int, arrivals: np.ndarray,
         x: np.ndarray, clock: np.ndarray, body: np.ndarray, to_rotors: np.ndarray, from_rotors: np.ndarray,
         gamma: np.ndarray, top: float, com: np.ndarray, shifting: bool,
-        push_times: np.ndarray, push_rows: np.ndarray, push_count: np.ndarray,
+        erring: bool, rotor_matrix: np.ndarray, scale: np.ndarray, lag: np.ndarray, tau: np.ndarray,
+        lagged: np.ndarray, push_times: np.ndarray, push_rows: np.ndarray, push_count: np.ndarray,
         normals: np.ndarray, sigmas: np.ndarray,
         agno_c: np.ndarray, agno_x: np.ndarray, agno_row: np.ndarray,
         ekf_q: np.ndarray, ekf_r: np.ndarray, ekf_p0: np.ndarray, ekf_body: np.ndarray, f_index: np.ndarray,
@@ -83,101 +84,107 @@ def run(k_begin: int, k_end: int, dt: float, substeps: int,
         pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, adm_table: np.ndarray, at_start: np.ndarray,
         gains: np.ndarray, control: np.ndarray, per_rotor: np.ndarray, lower: np.ndarray, upper: np.ndarray,
         matrix: np.ndarray, u: np.ndarray, u_q: np.ndarray,
-        rec: np.ndarray, est: np.ndarray, cycles: np.ndarray) -> tuple[int, int]:
+        rec: np.ndarray, est: np.ndarray, newest: np.ndarray, cycles: np.ndarray) -> tuple[int, int]:
     """Steps k_begin..k_end - 1 of run_closed_loop (module docstring), advancing every state argument in place.
 
-    x (13, 1) and clock (1,): the plant's state and time (s); body (5, 1) its rigid body; to_rotors, from_rotors,
-    gamma, top: the carrier's actuators (allocation_kernels.carrier_produced); com [start x, y, end x, y, t0, ramp]
-    (m, s): the CoM offset, sliding if ``shifting`` (plant.ShiftingCom), else start; push_*: the scenario's table
-    (scenario_kernels, one lane). normals (steps, 12) or none (0 rows: no noise), sigmas (12,). The AGNO
-    observers (agno_kernels constants and states) and EKFs (constants, states) write est[row] (names, steps, 6);
-    driver: the row the admittance follows, less offset (6,). pos, vel, acc (6, 1), adm_table, at_start: the
-    admittance; gains (34,) and control (9, 1) [t, last t, d^, tilt filter]: the controller; per_rotor, lower,
-    upper, matrix: the allocation; u (4,) the input applied since the last step and u_q (8, 1) the commands.
-    rec (steps, 40): per step [eta, eta_dot, eta_meas, eta_dot_meas, u, reference eta, truth]. cycles (names,):
-    each estimator's CPU cycles (added). Returns (status, step): OK and k_end, or the status and the step it
-    stopped at (nothing of that step recorded)."""
+    arrivals (steps + 1,): the odometry samples arrivals[k]..arrivals[k + 1] - 1 arrive at step k (faults.DelayLine;
+    k..k without latency). x (13, 1) and clock [time (s), stamp of the newest sample taken (s)]: the plant's state
+    and time, and the loop's; body (5, 1) the rigid body; to_rotors, from_rotors, gamma, top: the carrier's
+    actuators (allocation_kernels.carrier_produced); com [start x, y, end x, y, t0, ramp] (m, s): the CoM offset,
+    sliding if ``shifting`` (plant.ShiftingCom), else start; if ``erring`` the rotors (rotor_matrix, scale, lag,
+    tau, lagged: plant_kernels.rotor_acting) act instead of the nominal; push_*: the scenario's table
+    (scenario_kernels, one lane). normals (steps, 12) or none (0 rows: no noise), sigmas (12,). The AGNO observers
+    (agno_kernels constants and states) and EKFs (constants, states) write newest[row] (names, 6), held in est
+    (names, steps, 6); driver: the row the admittance follows, less offset (6,). pos, vel, acc (6, 1), adm_table,
+    at_start: the admittance; gains (34,) and control (9, 1) [t, last t, d^, tilt filter]: the controller;
+    per_rotor, lower, upper, matrix: the allocation; u (4,) the input applied since the last step and u_q (8, 1)
+    the commands. rec (steps, 41): per step [eta, eta_dot, eta_meas, eta_dot_meas, u, reference eta, truth, stamp].
+    cycles (names,): each estimator's CPU cycles (added). Returns (status, step): OK and k_end, or the status and
+    the step it stopped at (that step only partly recorded)."""
     h = dt / substeps
-    eta, eta_dot, sample, push = np.empty(6), np.empty(6), np.empty(16), np.empty(6)
-    wrenches, uf = np.empty((2 * substeps + 1, 6, 1)), np.empty((4, 1))
+    eta, eta_dot, push = np.empty(6), np.empty(6), np.empty(6)
+    wrenches, uf, target = np.empty((2 * substeps + 1, 6, 1)), np.empty((4, 1)), np.empty((len(to_rotors), 1))
     z_agno, z_ekf, u_col, dts = np.empty((17, 1)), np.empty((12, 1)), np.empty((4, 1)), np.empty(1)
-    newest, wrench, signals, out = np.empty((len(est), 6)), np.empty((4, 1)), np.empty((30, 1)), np.empty((13, 1))
+    wrench, signals, out = np.empty((4, 1)), np.empty((30, 1)), np.empty((13, 1))
     noisy = len(normals) > 0
     for k in range(k_begin, k_end):
-        t, first = k * dt, k == 0
         measure_lane(x, 0, eta, eta_dot)
         for i in range(6):
-            sample[i], sample[6 + i] = eta[i], eta_dot[i]
-            if noisy:  # scenarios.add_noise
-                sample[i] = eta[i] + normals[k, i] * sigmas[i]
-                sample[6 + i] = eta_dot[i] + normals[k, 6 + i] * sigmas[6 + i]
-        for i in range(4):
-            sample[12 + i] = u[i]
-        if _refused(t, sample):
-            return REFUSED, k
-        # Every consumer takes the sample of step k at t = k dt (no latency).
-        dt_k = 0.0 if first else t - (k - 1) * dt
-        for i in range(16):
-            z_agno[i, 0] = sample[i]
-        z_agno[16, 0] = dt_k
-        for n in range(len(agno_row)):
-            start = _cycles()
-            state = agno_x[n]
-            if first:
-                state[:] = 0.0
-            newest[agno_row[n]] = agno_update(state, z_agno, agno_c[n], first)[:, 0]
-            cycles[agno_row[n]] += _cycles() - start
-        for i in range(12):
-            z_ekf[i, 0] = sample[i]
-        for i in range(4):
-            u_col[i, 0] = sample[12 + i]
-        dts[0] = dt_k
-        for n in range(len(ekf_row)):
-            start = _cycles()
-            if first:
-                ekf_x[n, :12, 0], ekf_x[n, 12:, 0] = sample[:12], 0.0
-                ekf_p[n, 0] = ekf_p0[n]
-                newest[ekf_row[n]] = 0.0
-            else:
-                x_next, p_next, _, output = ekf_update(ekf_x[n], ekf_p[n], u_col, z_ekf, dts, ekf_body[n], f_index,
-                                                       ekf_q[n], ekf_r[n])
-                ekf_x[n], ekf_p[n] = x_next, p_next
-                newest[ekf_row[n]] = output[:, 0]
-            cycles[ekf_row[n]] += _cycles() - start
-        # The admittance follows the driver's estimate in world channels (metrics.world_channels).
-        e = newest[driver] - offset
-        sf, cf = math.sin(sample[3]), math.cos(sample[3])
-        st, ct = math.sin(sample[4]), math.cos(sample[4])
-        wrench[0, 0], wrench[1, 0], wrench[2, 0] = e[0], e[1], e[2]
-        wrench[3, 0] = -cf * st * e[3] + sf * e[4] + cf * ct * e[5]
-        dts[0] = dt_k
-        admittance_update(pos, vel, acc, wrench, dts, not first, at_start, adm_table)
-        control[0, 0] = t
-        if first:
-            control[1:, 0] = 0.0
-        for i in range(12):
-            signals[i, 0] = sample[i]
-        for i in range(6):
-            signals[12 + i, 0], signals[18 + i, 0], signals[24 + i, 0] = pos[i, 0], vel[i, 0], acc[i, 0]
-        control_update(control, signals, first, gains, out)
-        if out[12, 0] != 0.0:
-            return CONTROL_FAILED, k
-        control[1:, 0] = out[4:12, 0]
-        allocate_within(out[:4], per_rotor, lower, upper, matrix, u_q)
-        for i in range(6):
             rec[k, i], rec[k, 6 + i] = eta[i], eta_dot[i]
-            rec[k, 12 + i], rec[k, 18 + i] = sample[i], sample[6 + i]
-            rec[k, 28 + i] = pos[i, 0]
+            rec[k, 12 + i], rec[k, 18 + i] = eta[i], eta_dot[i]
+            if noisy:  # scenarios.add_noise
+                rec[k, 12 + i] = eta[i] + normals[k, i] * sigmas[i]
+                rec[k, 18 + i] = eta_dot[i] + normals[k, 6 + i] * sigmas[6 + i]
         for i in range(4):
             rec[k, 24 + i] = u[i]
-        est[:, k] = newest
-        # The plant: its true wrench now, then one step under the commands (plant.RigidBodyPlant.step).
-        _plant_push(push_times, push_rows, push_count, clock[0], push)
+        _plant_push(push_times, push_rows, push_count, clock[0], push)  # the true wrench now (plant.true_wrench)
         _, _, _, b0, b1, b2 = body_z_and_torque(x[6, 0], x[7, 0], x[8, 0], x[9, 0], push[3], push[4], push[5])
         rec[k, 34], rec[k, 35], rec[k, 36], rec[k, 37], rec[k, 38], rec[k, 39] = push[0], push[1], push[2], b0, b1, b2
+        for j in range(arrivals[k], arrivals[k + 1]):  # every consumer takes sample j, measured at t_j = j dt
+            sample = rec[j, 12:28]
+            t, first = j * dt, j == 0
+            if _refused(t, sample):
+                return REFUSED, k
+            dt_j = 0.0 if first else t - (j - 1) * dt  # the samples arrive in order: the last one taken was j - 1
+            for i in range(16):
+                z_agno[i, 0] = sample[i]
+            z_agno[16, 0] = dt_j
+            for n in range(len(agno_row)):
+                start = _cycles()
+                state = agno_x[n]
+                if first:
+                    state[:] = 0.0
+                newest[agno_row[n]] = agno_update(state, z_agno, agno_c[n], first)[:, 0]
+                cycles[agno_row[n]] += _cycles() - start
+            for i in range(12):
+                z_ekf[i, 0] = sample[i]
+            for i in range(4):
+                u_col[i, 0] = sample[12 + i]
+            dts[0] = dt_j
+            for n in range(len(ekf_row)):
+                start = _cycles()
+                if first:
+                    ekf_x[n, :12, 0], ekf_x[n, 12:, 0] = sample[:12], 0.0
+                    ekf_p[n, 0] = ekf_p0[n]
+                    newest[ekf_row[n]] = 0.0
+                else:
+                    x_next, p_next, _, output = ekf_update(ekf_x[n], ekf_p[n], u_col, z_ekf, dts, ekf_body[n],
+                                                           f_index, ekf_q[n], ekf_r[n])
+                    ekf_x[n], ekf_p[n] = x_next, p_next
+                    newest[ekf_row[n]] = output[:, 0]
+                cycles[ekf_row[n]] += _cycles() - start
+            # The admittance follows the driver's estimate in world channels (metrics.world_channels).
+            e = newest[driver] - offset
+            sf, cf = math.sin(sample[3]), math.cos(sample[3])
+            st, ct = math.sin(sample[4]), math.cos(sample[4])
+            wrench[0, 0], wrench[1, 0], wrench[2, 0] = e[0], e[1], e[2]
+            wrench[3, 0] = -cf * st * e[3] + sf * e[4] + cf * ct * e[5]
+            dts[0] = dt_j
+            admittance_update(pos, vel, acc, wrench, dts, not first, at_start, adm_table)
+            control[0, 0] = t
+            if first:
+                control[1:, 0] = 0.0
+            for i in range(12):
+                signals[i, 0] = sample[i]
+            for i in range(6):
+                signals[12 + i, 0], signals[18 + i, 0], signals[24 + i, 0] = pos[i, 0], vel[i, 0], acc[i, 0]
+            control_update(control, signals, first, gains, out)
+            if out[12, 0] != 0.0:
+                return CONTROL_FAILED, k
+            control[1:, 0] = out[4:12, 0]
+            allocate_within(out[:4], per_rotor, lower, upper, matrix, u_q)
+            clock[1] = t
+        rec[k, 40] = clock[1]
+        for i in range(6):
+            rec[k, 28 + i] = pos[i, 0]
+        est[:, k] = newest
+        # One plant step under the commands (plant.RigidBodyPlant.step).
         carrier_produced(u_q, to_rotors, from_rotors, gamma, top, uf)
         for i in range(4):
             u[i] = uf[i, 0]
+        if erring:
+            carrier_forces(u_q, to_rotors, top, target)
+            rotor_acting(target, rotor_matrix, scale, lag, tau, lagged, k > 0, dt, uf)
         cx, cy, time = com[0], com[1], clock[0]
         if shifting:  # plant.ShiftingCom.at
             t0, ramp = com[4], com[5]

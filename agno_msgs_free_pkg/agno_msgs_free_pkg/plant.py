@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import lanes
+from . import allocation, lanes
 from .allocation import CarrierActuators
 from .bounds import Bound
 from .model import (
@@ -134,7 +134,8 @@ class ImperfectRotors:
     ``produced(command)``: the nominal [T, tau] (what the stack believes, reported by the plant). ``acting(command,
     dt)``: the [T, tau] the body feels over the next dt s: per rotor, the nominally clipped thrust through the lag
     (exact first-order response to a command held over dt, averaged over it; the first call starts at the command),
-    times its thrust scale in the thrust rows (T, tau_x, tau_y) and unscaled in the drag row (tau_z).
+    times its thrust scale in the thrust rows (T, tau_x, tau_y) and unscaled in the drag row (tau_z): one compiled
+    kernel (plant_kernels.rotor_acting) for one run and lanes.
 
     errors: one RotorErrors, or B runs' side by side (a sequence, lanes.py; the carrier's actuators only): ``acting``
     then takes commands (8, B) and gives lane k, (4, B), what ImperfectRotors(nominal, errors[k]) gives."""
@@ -146,21 +147,25 @@ class ImperfectRotors:
                              f"{type(nominal).__name__}")
         if isinstance(nominal, CarrierActuators):
             limits = nominal.limits
-            self._matrix = nominal.allocator.gamma @ np.kron(np.eye(2), limits.mixer)
-            def forces(command) -> np.ndarray:  # rotor-major: (8,), or (8, B) for B lanes' commands (8, B)
-                f = limits.rotor_forces(command)
-                return f.reshape(8, *f.shape[2:])
+            self.matrix = nominal.allocator.gamma @ np.kron(np.eye(2), limits.mixer)
+            to_rotors, top = limits._to_rotors, limits.max_rotor_thrust
+            kernels = allocation._kernels()
+
+            def forces(command: np.ndarray) -> np.ndarray:  # rotor-major (8, B)
+                out = np.empty((8, command.shape[1]))
+                kernels.carrier_forces(command, to_rotors, top, out)
+                return out
             self._forces = forces
             per_scale, what = 4, "2 (one per quadrotor)"
         elif isinstance(nominal, RotorAllocator):
             rotors = nominal.vehicle.rotors
-            lo, hi = np.array([r.min_thrust for r in rotors]), np.array([r.max_thrust for r in rotors])
-            self._matrix = nominal.vehicle.rotor_matrix()
-            self._forces = lambda command: np.clip(np.asarray(command, dtype=float), lo, hi)
+            lo, hi = np.array([r.min_thrust for r in rotors])[:, None], np.array([r.max_thrust for r in rotors])[:, None]
+            self.matrix = np.ascontiguousarray(nominal.vehicle.rotor_matrix())
+            self._forces = lambda command: np.clip(command, lo, hi)
             per_scale, what = 1, f"{len(rotors)} (one per rotor)"
         else:
             raise ValueError(f"ImperfectRotors: needs CarrierActuators or a vehicles.RotorAllocator, got {nominal!r}")
-        n = self._matrix.shape[1]
+        n = self.matrix.shape[1]
         scales = []
         for each in errors if per_lane else (errors,):
             scale = each.thrust_scale or (1.0,) * (n // per_scale)
@@ -168,32 +173,26 @@ class ImperfectRotors:
                 raise ValueError(f"RotorErrors.thrust_scale: expected {what} values, got {len(scale)}")
             scales.append(np.repeat(scale, per_scale))
         self.nominal, self.errors = nominal, tuple(errors) if per_lane else errors
-        if per_lane:
-            tau = np.array([e.time_constant for e in errors])
-            self._scale = np.stack(scales, axis=-1)
-            self._lag, self._lagging, self._ops = tau > 0, bool(np.any(tau > 0)), lanes  # per lane; whether any
-            self._tau = np.where(tau > 0, tau, 1.0)  # 1 s in the lanes without lag: their unused quotients finite
-        else:
-            self._scale, self._tau = scales[0], errors.time_constant
-            self._lag = self._lagging = self._tau > 0
-            self._ops = lanes.floats
-        self._lagged: np.ndarray | None = None  # per-rotor thrust (N, nominal units) at the end of the last step
+        tau = np.array([e.time_constant for e in (errors if per_lane else (errors,))])
+        # Per lane (one run: one lane): the thrust scales (n, B), whether it lags and its time constant (1 s in the
+        # lanes without lag: their unused quotients stay finite).
+        self.scale, self.lag, self.tau = np.stack(scales, axis=-1), tau > 0, np.where(tau > 0, tau, 1.0)
+        self._lanes = per_lane
+        self._lagged = np.zeros((n, len(tau)))  # per-rotor thrust (N, nominal units) at the end of the last step
+        self._primed = False
+        self._kernels = _kernels()
 
     def produced(self, command) -> np.ndarray:
         return self.nominal.produced(command)
 
     def acting(self, command, dt: float) -> np.ndarray:
-        target = self._forces(command)
-        if self._lagging and self._lagged is not None:
-            # A lane without lag follows its command at once: factors 0, and target + (lagged - target) 0 is target.
-            lag, tau, ops = self._lag, self._tau, self._ops
-            decay = ops.where(lag, ops.exp(-dt / tau), 0.0)
-            mean = target + (self._lagged - target) * ops.where(lag, tau / dt * -ops.expm1(-dt / tau), 0.0)
-            self._lagged = target + (self._lagged - target) * decay
-        else:
-            mean = self._lagged = target
-        m = self._matrix
-        return np.concatenate([lanes.matvec(m[:3], self._scale * mean), lanes.matvec(m[3:], mean)])
+        command = np.asarray(command, dtype=float)
+        target = self._forces(lanes.columns(command))
+        out = np.empty((4, target.shape[1]))
+        self._kernels.rotor_acting(target, self.matrix, self.scale, self.lag, self.tau, self._lagged, self._primed,
+                                   float(dt), out)
+        self._primed = True
+        return out if self._lanes else out[:, 0]
 
 
 @dataclass(frozen=True)

@@ -101,6 +101,33 @@ def rk4(x: np.ndarray, u: np.ndarray, wrenches: np.ndarray, body: np.ndarray, h:
 
 
 @numba.njit(**JIT)
+def rotor_acting(target: np.ndarray, matrix: np.ndarray, scale: np.ndarray, lag: np.ndarray, tau: np.ndarray,
+                 lagged: np.ndarray, primed: bool, dt: float, out: np.ndarray) -> None:
+    """plant.ImperfectRotors.acting per lane: out (4, B) = [T, tau_x, tau_y] of the thrust-scaled and [tau_z] of the
+    unscaled mean rotor thrusts over dt (s), rows of matrix (4, n) @ thrusts (summed in column order). The thrusts
+    follow the clipped commands target (n, B) through a first-order lag of tau (B,) s where lag (B,) (exact response
+    to a command held over dt, averaged over it; lagged (n, B): the thrusts at the last step's end, advanced in
+    place); unprimed (the first step), or without lag, they are the commands."""
+    n = len(target)
+    mean = np.empty(n)
+    for b in range(target.shape[1]):
+        if lag[b] and primed:
+            decay = math.exp(-dt / tau[b])
+            factor = tau[b] / dt * -math.expm1(-dt / tau[b])
+            for i in range(n):
+                mean[i] = target[i, b] + (lagged[i, b] - target[i, b]) * factor
+                lagged[i, b] = target[i, b] + (lagged[i, b] - target[i, b]) * decay
+        else:
+            for i in range(n):
+                mean[i] = lagged[i, b] = target[i, b]
+        for row in range(4):
+            total = 0.0
+            for i in range(n):
+                total += matrix[row, i] * (scale[i, b] * mean[i] if row < 3 else mean[i])
+            out[row, b] = total
+
+
+@numba.njit(**JIT)
 def measure_lane(x: np.ndarray, b: int, eta: np.ndarray, eta_dot: np.ndarray) -> None:
     """eta (6,) and eta_dot (6,) of lane b of the states x (13, B): position and ZXY Euler angles, world velocity
     and Euler rates (model.euler_from_quaternion and body_rates_to_euler_rates, the same float operations)."""
@@ -135,3 +162,5 @@ def warm_up() -> None:
     rk4(x, np.zeros((4, 1)), np.zeros((5, 6, 1)), body, 0.005)
     body_torque(x[6:10].copy(), np.zeros((3, 1)))
     measurement(x, np.empty((6, 1)), np.empty((6, 1)))
+    rotor_acting(np.zeros((8, 1)), np.ones((4, 8)), np.ones((8, 1)), np.ones(1, dtype=np.bool_), np.ones(1),
+                 np.zeros((8, 1)), True, 0.01, np.empty((4, 1)))

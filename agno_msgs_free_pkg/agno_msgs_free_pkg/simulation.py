@@ -147,8 +147,8 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
     the rotors really produce. ``latency`` (faults.OdometryLatency; jitter needs ``latency_rng``, its own stream): the
     odometry pipeline's delay (module docstring); it is refused together with faults (their links model a node's own
     view, not a late pipeline). ``compiled``: run the loop as one kernel (loop_kernels: the same bits, without the
-    Python around each part) where it covers the run (the carrier, no faults, latency, rotor errors or dead band);
-    False runs it in Python, as every other run does."""
+    Python around each part) where it covers the run (the carrier without faults or a dead band); False runs it in
+    Python, as every other run does."""
     if faults is not None and fault_rng is None:
         raise ValueError("run_closed_loop: faults need a fault_rng (numpy.random.Generator)")
     if faults is not None and latency is not None:
@@ -189,9 +189,9 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
     # Before the first odometry arrives (latency only) nothing has an estimate and the controller holds hover.
     newest, stamp = {name: np.zeros(6) for name in names}, np.nan
     ref, u_q = filt.reference(), allocator.allocate_within(hover_input(assumed))
-    done = (compiled and faults is None and latency is None and rotor_errors is None and not isinstance(params, Vehicle)
-            and not filt._dead_band and _run_compiled(loop, bank, names.index(driver), offset, filt, controller,
-                                                      allocator, u, u_q, dt, steps, progress, cols, est, cost))
+    done = (compiled and faults is None and not isinstance(params, Vehicle) and not filt._dead_band
+            and _run_compiled(loop, bank, names.index(driver), offset, filt, controller, allocator, pipeline, u, u_q,
+                              dt, steps, progress, cols, est, stamps, cost))
     for k in range(0 if done else steps):
         t = k * dt
         eta, eta_dot, eta_m, eta_dot_m = loop.measure()
@@ -221,8 +221,6 @@ def run_closed_loop(scenario: Scenario, estimators: Sequence[str], *, driver: st
             links.send_control(t, u)
         if progress is not None:
             progress((k + 1) / steps)
-    if done:
-        stamps = np.arange(steps) * dt
     lost = ~np.all(np.isfinite(cols["eta"]), axis=1) | np.any(np.abs(cols["eta"][:, 3:5]) > MAX_TILT, axis=1)
     if lost.any():
         k = int(np.argmax(lost))
@@ -253,46 +251,48 @@ def _loop_kernels():
 
 
 def _run_compiled(loop: MeasuredPlant, bank: dict, driver: int, offset: np.ndarray, filt: AdmittanceFilter,
-                  controller: FlightController, allocator: ControlAllocator, u: np.ndarray, u_q: np.ndarray,
-                  dt: float, steps: int, progress, cols: dict, est: dict, cost: dict) -> bool:
-    """run_closed_loop's step loop (no faults or latency) as loop_kernels.run: fills cols, est (every row) and cost
-    (s) and returns True; False, with the objects and the noise stream as they were, where the kernel does not cover
-    the run (an estimator it does not know) or stopped (the Python loop then raises what it raises)."""
+                  controller: FlightController, allocator: ControlAllocator, pipeline: DelayLine | None, u: np.ndarray,
+                  u_q: np.ndarray, dt: float, steps: int, progress, cols: dict, est: dict, stamps: np.ndarray,
+                  cost: dict) -> bool:
+    """run_closed_loop's step loop (no faults) as loop_kernels.run: fills cols, est, stamps (every row) and cost (s)
+    and returns True; False, with the objects and the noise stream as they were, where the kernel does not cover the
+    run (an estimator it does not know) or stopped (the Python loop then raises what it raises)."""
     from .estimators.agno import AdaptiveGainObserver
     from .estimators.ekf import _F_INDEX, ExtendedKalmanFilter
     estimators = list(bank.values())
     if not all(type(e) in (AdaptiveGainObserver, ExtendedKalmanFilter) for e in estimators):
         return False
-    kernels, plant, scenario = _loop_kernels(), loop.plant, loop.scenario
+    kernels, plant = _loop_kernels(), loop.plant
     agno = [(row, e) for row, e in enumerate(estimators) if type(e) is AdaptiveGainObserver]
     ekf = [(row, e) for row, e in enumerate(estimators) if type(e) is ExtendedKalmanFilter]
-    com = plant.com_offset
+    com, rotors = plant.com_offset, plant.rotors
     shifting = isinstance(com, ShiftingCom)
     com_row = np.array([*com.start[:2], *com.end[:2], com.t0, com.ramp] if shifting else [*com[:2], *com[:2], 0, 0],
                        dtype=float)
+    rotor_args = (False, np.zeros((4, 8)), np.ones((8, 1)), np.zeros(1, dtype=bool), np.ones(1), np.zeros((8, 1))) \
+        if rotors is None else (True, rotors.matrix, rotors.scale, rotors.lag, rotors.tau, rotors._lagged.copy())
     rng_state = None if loop.noise is None else loop.rng.bit_generator.state
     normals = np.zeros((0, 12)) if loop.noise is None else loop.rng.standard_normal((steps, 12))
-    push = scenario.lanes
-    states = {"x": np.ascontiguousarray(plant.state.as_vector()[:, None]), "clock": np.array([plant.time]),
-              "agno_x": np.zeros((len(agno), 31, 1)), "ekf_x": np.zeros((len(ekf), 18, 1)),
-              "ekf_p": np.zeros((len(ekf), 1, 18, 18)), "pos": filt._pos[:, None].copy(),
-              "vel": filt._vel[:, None].copy(), "acc": filt._acc[:, None].copy(), "control": np.zeros((9, 1)),
-              "u": np.array(u, dtype=float), "u_q": np.array(u_q, dtype=float)[:, None]}
+    push = loop.scenario.lanes
+    x = np.ascontiguousarray(plant.state.as_vector()[:, None])
+    agno_x, ekf_x, ekf_p = np.zeros((len(agno), 31, 1)), np.zeros((len(ekf), 18, 1)), np.zeros((len(ekf), 1, 18, 18))
     ints = lambda rows: np.array(rows, dtype=np.int64)  # noqa: E731
-    rec, out, cycles = np.zeros((steps, 40)), np.zeros((len(estimators), steps, 6)), np.zeros(len(estimators))
-    args = (plant.substeps, states["x"], states["clock"], plant._constants, *plant.actuators.matrices(),
-            plant.actuators.limits.max_rotor_thrust, com_row, shifting, push.times, push.rows, push.count, normals,
-            np.zeros(12) if loop.noise is None else loop.noise.sigmas(),
-            np.array([e._constants.values for _, e in agno]).reshape(len(agno), -1), states["agno_x"],
+    rec, out, newest = np.zeros((steps, 41)), np.zeros((len(estimators), steps, 6)), np.zeros((len(estimators), 6))
+    cycles = np.zeros(len(estimators))
+    args = (plant.substeps, np.arange(steps + 1) if pipeline is None else pipeline.bounds, x,
+            np.array([plant.time, math.nan]), plant._constants, *plant.actuators.matrices(),
+            plant.actuators.limits.max_rotor_thrust, com_row, shifting, *rotor_args, push.times, push.rows,
+            push.count, normals, np.zeros(12) if loop.noise is None else loop.noise.sigmas(),
+            np.array([e._constants.values for _, e in agno]).reshape(len(agno), -1), agno_x,
             ints([row for row, _ in agno]),
             np.array([e._constants.q for _, e in ekf]).reshape(len(ekf), 18),
             np.array([e._constants.r for _, e in ekf]).reshape(len(ekf), 12),
             np.array([e._constants.p0 for _, e in ekf]).reshape(len(ekf), 18, 18),
-            np.array([e._constants.body for _, e in ekf]).reshape(len(ekf), 5), _F_INDEX, states["ekf_x"],
-            states["ekf_p"], ints([row for row, _ in ekf]), driver, offset, states["pos"], states["vel"],
-            states["acc"], filt._constants.table, filt._constants.at_start, controller._constants.k,
-            states["control"], allocator._per_rotor, allocator._lower, allocator._upper, allocator.matrix,
-            states["u"], states["u_q"], rec, out, cycles)
+            np.array([e._constants.body for _, e in ekf]).reshape(len(ekf), 5), _F_INDEX, ekf_x, ekf_p,
+            ints([row for row, _ in ekf]), driver, offset, filt._pos[:, None].copy(), filt._vel[:, None].copy(),
+            filt._acc[:, None].copy(), filt._constants.table, filt._constants.at_start, controller._constants.k,
+            np.zeros((9, 1)), allocator._per_rotor, allocator._lower, allocator._upper, allocator.matrix,
+            np.array(u, dtype=float), np.array(u_q, dtype=float)[:, None], rec, out, newest, cycles)
     chunk = steps if progress is None else PROGRESS_STEPS
     start_cycles, start = kernels.cycle_count(), time.perf_counter()
     for begin in range(0, steps, chunk):
@@ -307,7 +307,7 @@ def _run_compiled(loop: MeasuredPlant, bank: dict, driver: int, offset: np.ndarr
     for key, first in (("eta", 0), ("eta_dot", 6), ("eta_meas", 12), ("eta_dot_meas", 18), ("reference", 28),
                        ("truth", 34)):
         cols[key][:] = rec[:, first:first + 6]
-    cols["u"][:] = rec[:, 24:28]
+    cols["u"][:], stamps[:] = rec[:, 24:28], rec[:, 40]
     for row, name in enumerate(bank):
         est[name][:] = out[row]
         cost[name] = float(cycles[row] * per_cycle)
