@@ -5,13 +5,13 @@ loop's order, so a run gives the bits of the Python loop (test_loop_kernels).
 It covers the paper's carrier (a VehicleParams plant, with or without another rigid body, a static or sliding CoM
 offset and rotor errors), with or without measurement noise (the normals drawn beforehand: the same stream) and
 odometry latency (faults.DelayLine's schedule), any AGNO or EKF estimators and a driver offset, the admittance without
-a dead band: every run of a robustness study. Faults, other vehicles and a dead band run the Python loop. A sample an estimator would refuse, or a controller
-update that Python's float math would raise on, stops the kernel with a status: the caller then runs the Python
-loop, which raises the same error.
+a dead band: every run of a robustness study. Faults, other vehicles and a dead band run the Python loop. A sample
+an estimator would refuse, or a controller update that Python's float math would raise on, stops the kernel with a
+status: the caller then runs the Python loop, which raises the same error.
 
 Arrays are as in the kernels they feed (lanes last, one lane): the plant state (13, 1), commands (8, 1), the AGNO
-states (n, 31, 1), the EKF states (n, 18, 1) and covariances (n, 1, 18, 18). Why: the Python loop spends ~150 us per
-step around kernels that compute in ~20 (measured in bench_batch).
+states (n, 31, 1), the EKF states (n, 18, 1) and covariances (n, 1, 18, 18). Why: the Python loop spent ~140 us per
+step around kernels that compute in ~14 (bench_batch: 0.99 s against 0.10 s for a noisy 70-s paper70 run).
 """
 
 from __future__ import annotations

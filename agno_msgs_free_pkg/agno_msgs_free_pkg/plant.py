@@ -159,7 +159,7 @@ class ImperfectRotors:
             per_scale, what = 4, "2 (one per quadrotor)"
         elif isinstance(nominal, RotorAllocator):
             rotors = nominal.vehicle.rotors
-            lo, hi = np.array([r.min_thrust for r in rotors])[:, None], np.array([r.max_thrust for r in rotors])[:, None]
+            lo, hi = (np.array([getattr(r, bound) for r in rotors])[:, None] for bound in ("min_thrust", "max_thrust"))
             self.matrix = np.ascontiguousarray(nominal.vehicle.rotor_matrix())
             self._forces = lambda command: np.clip(command, lo, hi)
             per_scale, what = 1, f"{len(rotors)} (one per rotor)"
