@@ -50,7 +50,7 @@ sweep: venv
 
 # The published robustness study (1000 seeded closed loops with model mismatch; README "Robustness study").
 study: venv
-	$(VENV)/bin/agno-batch --study robustness --workers 2 --lanes 500 --out out/robustness
+	$(VENV)/bin/agno-batch --study robustness --workers 2 --out out/robustness
 
 lint: venv
 	$(VENV)/bin/ruff check .

@@ -57,6 +57,7 @@ def test_the_table_is_the_same_for_one_or_two_workers_and_dask():
                          progress=False)
     assert_same_table(one, two)
     assert_same_table(one, dask)
+    assert_same_table(one, run_batch(STUDY, 4, ALL, seed=11, workers=2, chunk=1, progress=False))
     other_seed = run_batch(STUDY, 2, ALL, seed=12, progress=False)
     assert other_seed.rows[0]["mass_scale"] != one.rows[0]["mass_scale"]
     # Fewer runs: run k is the same run (its streams depend on the seed and k only).
@@ -74,9 +75,10 @@ def test_run_k_is_run_closed_loop_with_run_ks_drawn_parameters():
         assert row[column] == value
     for name in ALL:
         for c, value in rmse(log.estimates_world[name], log.truth_world).items():
-            assert row[f"rmse_{name}_{c}"] == pytest.approx(value, abs=1e-12)
+            assert row[f"rmse_{name}_{c}"] == value  # the same run: the same bits
     for i, c in enumerate(CHANNELS):
         assert row[f"truth_rms_{c}"] == pytest.approx(float(np.sqrt(np.mean(log.truth_world[:, i] ** 2))), abs=1e-12)
+    assert log.compiled  # the batch's runs fly the compiled loop (its bits are the Python loop's: test_loop_kernels)
     assert row["push_peak_force"] > 1.0 and max(row[f"truth_rms_{c}"] for c in CHANNELS[:3]) > 0.1  # it was pushed
 
 
@@ -139,8 +141,8 @@ def test_cli_writes_the_table_the_aggregate_the_figures_and_the_worst_run(tmp_pa
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     worst = batch.worst_run(result)
     flown = json.loads((out / "worst_run" / "metrics.json").read_text())
-    # The worst run flown again with run_closed_loop: the lanes' row to rounding (test_lanes_loop).
-    assert flown["agno"]["rmse"]["fx"] == pytest.approx(result.rows[worst]["rmse_agno_fx"], rel=1e-12)
+    # The worst run flown again with run_closed_loop: its row.
+    assert flown["agno"]["rmse"]["fx"] == result.rows[worst]["rmse_agno_fx"]
     printed = capsys.readouterr().out
     assert "| agno | fx [N] | 3 |" in printed and "x real time" in printed
 
@@ -187,7 +189,7 @@ def test_malformed_vary_is_refused_naming_the_item(text, reason):
     (["--vary", "mass=0.1", "--study", "x.yaml"], "not allowed with argument"),
     (["--estimators", "agno,kalman"], "estimators must be registered ones"),
     (["--runs", "0"], "runs must be an integer in [1, 1000000], got 0"),
-    (["--lanes", "0"], "lanes must be an integer in [1, 4096], got 0"),
+    (["--chunk", "0"], "chunk must be an integer in [1, 1000000], got 0"),
     (["--engine", "dask", "--scheduler", "tcp://10.1.2.3:8786"], "connects to a scheduler on this machine only"),
     (["--scheduler", "tcp://127.0.0.1:8786"], "a scheduler ('tcp://127.0.0.1:8786') needs engine 'dask'"),
     (["--scenario", "paper70", "--duration", "90"], "must be <= 70 s for paper70"),

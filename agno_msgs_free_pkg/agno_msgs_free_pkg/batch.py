@@ -2,20 +2,19 @@
 
     agno-batch --runs N --estimators agno,agno_tuned,ekf --vary mass=0.1,inertia=0.2,com=0.02 --out DIR
     agno-batch --study robustness --out DIR [--runs N] [--seed S] ...
-      [--workers W] [--engine local|dask] [--scheduler tcp://127.0.0.1:PORT] [--lanes B]
+      [--workers W] [--engine local|dask] [--scheduler tcp://127.0.0.1:PORT] [--chunk N]
       [--scenario paper70|random] [--vehicle NAME] [--duration S] [--driver NAME] [--no-noise]
 
-Run k draws its perturbations (study.draw_run) and flies study.closed_loop_arguments: with simulation.run_lanes,
---lanes runs side by side per task (each lane is run_closed_loop to rounding; a vehicle other than the paper's
-carrier flies one run_closed_loop at a time); its row holds every drawn value, the RMSE per channel
+Run k draws its perturbations (study.draw_run) and flies study.closed_loop_arguments with run_closed_loop (the paper's
+carrier: its compiled loop, loop_kernels), --chunk runs per task; its row holds every drawn value, the RMSE per channel
 (metrics.CHANNELS) of every estimator, the truth's own RMS (what an estimate of zero scores), its status ("ok",
 "diverged": the loop lost control, "error": anything else raised; with the reason) and the estimators whose estimate
 left 1e3 N / N m or was not finite. A failed run is a row, never the end of the batch. Writes DIR/rows.csv,
 DIR/aggregate.json and DIR/aggregate.md (:func:`aggregate`), the figures boxplots.png, rmse_vs_<perturbation>.png and
 the worst run re-flown in DIR/worst_run/ (cli.write_outputs: truth vs estimates), and prints the aggregate table.
 
-Engines (the table is the same for every engine, worker count and --lanes: run k's streams depend on the seed and k
-only, and a lane's arithmetic on its own lane only):
+Engines (the table is the same for every engine, worker count and --chunk: run k's streams depend on the seed and k
+only):
 local = concurrent.futures.ProcessPoolExecutor with W spawned workers (W = 1: in this process); dask = a
 distributed.LocalCluster of W single-threaded worker processes on 127.0.0.1 without a dashboard, started and closed
 here, or the scheduler at --scheduler (a loopback address only: tunnel a remote one, e.g. ssh -L).
@@ -25,9 +24,7 @@ from __future__ import annotations
 
 import argparse
 import csv
-import ctypes
 import dataclasses
-import functools
 import ipaddress
 import json
 import math
@@ -44,7 +41,7 @@ import numpy as np
 from .estimators import available_estimators
 from .metrics import CHANNELS, rmse
 from .scenarios import read_mapping
-from .simulation import ClosedLoopDiverged, SimulationLog, run_closed_loop, run_lanes
+from .simulation import ClosedLoopDiverged, SimulationLog, run_closed_loop
 from .study import (
     PERTURBATIONS,
     SCENARIO_KINDS,
@@ -59,10 +56,9 @@ from .study import (
 ENGINES = ("local", "dask")
 ESTIMATE_LIMIT = 1e3  # N, N m: beyond it an estimate is a fault (the estimator node never publishes one)
 MAX_RUNS = 1_000_000
-# Runs per task flown side by side (simulation.run_lanes): more lanes amortize each numpy call better, fewer update
-# the progress bar more often (test/bench/bench_batch.py: ~100 us per lane-step at 256 lanes, ~60 us at 1024).
-DEFAULT_LANES = 256
-MAX_LANES = 4096  # ~50 kB per lane (noise draws, ring buffers, state, temporaries): 4096 lanes ~ 0.2 GB per task
+# Runs per task: a task costs ~1 ms to send and collect (dask more), a 70-s run ~0.1 s; fewer runs per task update
+# the progress bar more often.
+DEFAULT_CHUNK = 16
 DEFAULT_ESTIMATORS = ("agno", "agno_tuned", "ekf")
 BASELINE = "ekf"  # win rates are against it
 STATISTICS = ("median", "p90", "p99")
@@ -144,56 +140,11 @@ def run_one(study: StudyConfig, estimators: Sequence[str], seed: int, runs: int,
     return _row(row, outcome, metrics), time.perf_counter() - start
 
 
-@functools.cache
-def keep_freed_memory() -> bool:
-    """Let glibc keep freed memory for reuse in this process (True if it took the setting). Lanes allocate temporaries
-    of ~1-3 MB per numpy operation (B 18x18 covariances); by default glibc maps and unmaps each (its threshold only
-    grows with what it has freed), so a batch worker's first minutes went to page faults: a first 512-lane run took
-    13 s, the same run again 8 s (test/bench/bench_batch.py). 256 MB: at most what a worker holds anyway."""
-    try:
-        libc = ctypes.CDLL(None)
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):  # not glibc (macOS, musl): its allocator, its policy
-        return False
-    m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3
-    return all(mallopt(option, value) == 1 for option, value in
-               ((m_mmap_threshold, 256 << 20), (m_trim_threshold, 512 << 20), (m_top_pad, 64 << 20)))
-
-
-def lanes_apply(study: StudyConfig) -> bool:
-    """Whether the study's runs can fly as lanes (simulation.run_lanes: the paper's carrier)."""
-    return study.vehicle is None
-
-
 def run_chunk(study: StudyConfig, estimators: Sequence[str], seed: int, runs: int,
               chunk: Sequence[int]) -> list[tuple[int, dict, float]]:
-    """Runs ``chunk`` of the batch side by side (simulation.run_lanes), else one by one (run_one): (run, row, wall
-    seconds) each, the rows those of run_one (to rounding). Never raises for what happens in a run."""
-    if not lanes_apply(study):
-        return [(k, *run_one(study, estimators, seed, runs, k)) for k in chunk]
-    keep_freed_memory()
-    start = time.perf_counter()
-    names = reported(study, estimators)
-    out, flown = {}, []
-    for k in chunk:
-        try:
-            parameters, args = run_arguments(study, estimators, seed, runs, k)
-        except Exception as err:  # noqa: BLE001 - as run_one: a failed row
-            out[k] = _failed(k, names, f"{type(err).__name__}: {err}")
-        else:
-            flown.append((k, parameters.row(), args))
-    outcomes = run_lanes([args for _, _, args in flown]) if flown else []
-    for (k, parameters, _), lane in zip(flown, outcomes):
-        metrics = dict.fromkeys(_metric_columns(names), math.nan)
-        if lane.status == "ok":
-            metrics.update({f"truth_rms_{c}": float(v) for c, v in zip(CHANNELS, lane.truth_rms)})
-            for name in names:
-                metrics.update({f"rmse_{name}_{c}": float(v) for c, v in zip(CHANNELS, lane.rmse[name])})
-        failures = [n for n in names if lane.status == "ok" and not lane.max_abs[n] <= ESTIMATE_LIMIT]
-        outcome = {"status": lane.status, "reason": lane.reason, "estimator_failures": ",".join(failures)}
-        out[k] = _row(parameters, outcome, metrics)
-    wall = (time.perf_counter() - start) / len(chunk)
-    return [(k, out[k], wall) for k in chunk]
+    """Runs ``chunk`` of the batch, one by one (run_one): (run, row, wall seconds) each. Never raises for what
+    happens in a run."""
+    return [(k, *run_one(study, estimators, seed, runs, k)) for k in chunk]
 
 
 def _failed(run: int, names: Sequence[str], reason: str) -> dict:
@@ -282,25 +233,25 @@ class _Job:
         return run_chunk(self.study, self.estimators, self.seed, self.runs, chunk)
 
 
-def chunks_of(runs: int, workers: int, lanes: int) -> list[tuple[int, ...]]:
-    """Runs 0..runs-1 in consecutive chunks of at most ``lanes``, at least one per worker."""
-    size = max(1, min(lanes, -(-runs // workers)))
+def chunks_of(runs: int, workers: int, chunk: int) -> list[tuple[int, ...]]:
+    """Runs 0..runs-1 in consecutive chunks of at most ``chunk``, at least one per worker."""
+    size = max(1, min(chunk, -(-runs // workers)))
     return [tuple(range(k, min(k + size, runs))) for k in range(0, runs, size)]
 
 
 def run_batch(study: StudyConfig, runs: int, estimators: Sequence[str], seed: int, workers: int = 1,
               engine: str = "local", scheduler: str | None = None, progress: bool = True,
-              lanes: int = DEFAULT_LANES) -> BatchResult:
+              chunk: int = DEFAULT_CHUNK) -> BatchResult:
     """``runs`` runs of ``study`` (module docstring), their rows in run order whatever the engine; each task flies
-    up to ``lanes`` runs side by side (run_chunk; 1 = one at a time)."""
+    up to ``chunk`` runs (run_chunk)."""
     if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= MAX_RUNS:
         raise ValueError(f"run_batch: runs must be an integer in [1, {MAX_RUNS}], got {runs!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"run_batch: seed must be an integer >= 0, got {seed!r}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"run_batch: workers must be an integer >= 1, got {workers!r}")
-    if isinstance(lanes, bool) or not isinstance(lanes, int) or not 1 <= lanes <= MAX_LANES:
-        raise ValueError(f"run_batch: lanes must be an integer in [1, {MAX_LANES}], got {lanes!r}")
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or not 1 <= chunk <= MAX_RUNS:
+        raise ValueError(f"run_batch: chunk must be an integer in [1, {MAX_RUNS}], got {chunk!r}")
     if engine not in ENGINES:
         raise ValueError(f"run_batch: engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     if scheduler is not None and engine != "dask":
@@ -323,7 +274,7 @@ def run_batch(study: StudyConfig, runs: int, estimators: Sequence[str], seed: in
         def fail(k: int, reason: str) -> None:
             done(k, _failed(k, names, reason), math.nan)
 
-        chunks = chunks_of(runs, workers, lanes)
+        chunks = chunks_of(runs, workers, chunk)
         if engine == "local":
             _local(job, chunks, workers, done, fail)
         else:
@@ -547,8 +498,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-noise", action="store_true", help="no measurement noise")
     parser.add_argument("--workers", type=int, default=1, help="worker processes (1: in this process)")
     parser.add_argument("--engine", choices=ENGINES, default="local")
-    parser.add_argument("--lanes", type=int, default=DEFAULT_LANES, help="runs per task flown side by side "
-                        f"(default {DEFAULT_LANES}; 1: one run at a time)")
+    parser.add_argument("--chunk", type=int, default=DEFAULT_CHUNK, help=f"runs per task (default {DEFAULT_CHUNK})")
     parser.add_argument("--scheduler", default=None, help="dask scheduler address (tcp://127.0.0.1:PORT); "
                         "default: a LocalCluster of --workers processes started here")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
@@ -574,7 +524,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.scheduler is not None:
             check_loopback(args.scheduler)
         result = run_batch(study, runs, estimators, seed, workers=args.workers, engine=args.engine,
-                           scheduler=args.scheduler, progress=not args.no_progress, lanes=args.lanes)
+                           scheduler=args.scheduler, progress=not args.no_progress, chunk=args.chunk)
     except ValueError as err:
         parser.error(str(err))
     summary = write_outputs(result, args.out, figures=not args.no_figures)
