@@ -11,7 +11,6 @@ from agno_msgs_free_pkg.admittance import CHANNELS, AdmittanceConfig, Admittance
 from agno_msgs_free_pkg.control import Reference
 
 from agno_msgs_free_pkg import admittance_kernels as kernels
-from agno_msgs_free_pkg import lanes
 
 CONFIG = AdmittanceConfig(workspace=(0.4, 0.4, 1.0))
 START = np.array([0.1, -0.2, 1.0, 0.0, 0.0, 0.3])
@@ -166,11 +165,10 @@ def test_a_lane_does_not_depend_on_its_batch():
 
 
 def test_building_a_filter_loads_every_kernel_for_the_types_its_updates_pass():
-    """No sample of a node waits on numba: the first filter built loads (or compiles) the kernels, and neither one
-    run's updates (with and without eta_d, hold, the dead band, an estimate of the wrong length) nor lanes' (primed or
-    not, held, gathered in F order, masked) add a specialization (a new one would compile on the first sample)."""
-    one, banded, batch = (AdmittanceFilter(CONFIG, START), AdmittanceFilter(AdmittanceConfig(dead_band=(0.5,) * 4)),
-                          AdmittanceFilter(CONFIG, START))
+    """No sample of a node waits on numba: the first filter built loads (or compiles) the kernels, and its updates
+    (with and without eta_d, hold, the dead band, an estimate of the wrong length) add no specialization (a new one
+    would compile on the first sample)."""
+    one, banded = AdmittanceFilter(CONFIG, START), AdmittanceFilter(AdmittanceConfig(dead_band=(0.5,) * 4))
     loaded = [len(k.signatures) for k in (kernels.update, kernels.usable)]
     assert min(loaded) >= 1
     desired = Reference.hold(START + 0.1)
@@ -179,10 +177,5 @@ def test_building_a_filter_loads_every_kernel_for_the_types_its_updates_pass():
         one.update(0.01 * k + 0.005, [1.0, 2.0], desired)
         banded.update(0.01 * k, np.array([1.0, 0.2, -3.0, 0.1], dtype=np.float32))
         assert one.usable([1.0, 2.0, 3.0, 0.1]) and not one.usable([math.nan] * 4)
-        batch.update(np.full(3, 0.01 * k), np.ones((4, 3)), hold=np.array([False, k == 1, False]))
-    few = lanes.gather(batch, np.array([2, 0]), 3)
-    assert not few._pos.flags.c_contiguous
-    few.update(np.full(2, 0.03), np.ones((4, 2))[:, ::-1], hold=True)
-    lanes.step_where([batch], np.array([True, False, True]), lambda: batch.update(np.full(3, 0.04), np.ones(4)))
-    batch.update(np.full(3, 0.05), np.ones((4, 3)))
+    one.update(0.05, np.ones((4, 2))[::-1, 0])
     assert [len(k.signatures) for k in (kernels.update, kernels.usable)] == loaded

@@ -172,16 +172,13 @@ def test_a_lane_does_not_depend_on_its_batch(form):
 
 
 def test_building_an_observer_loads_every_kernel_for_the_types_its_updates_pass():
-    """No sample of a node waits on numba: the first observer built loads (or compiles) the kernel, and neither one
-    observer's updates nor lanes' (also gathered: F order) add a specialization."""
-    one, batch = make_estimator("agno"), make_estimator("agno_tuned")
+    """No sample of a node waits on numba: the first observer built loads (or compiles) the kernel, and an observer's
+    updates add no specialization."""
+    one, tuned = make_estimator("agno"), make_estimator("agno_tuned")
     loaded = len(k.update.signatures)
     assert loaded >= 1
     hover = np.array([P.mass * P.g, 0.0, 0.0, 0.0])
     for step in range(3):
         one.update(0.01 * step, np.zeros(6), np.zeros(6), hover)
-        batch.update(np.full(3, 0.01 * step), np.zeros((6, 3)), np.zeros((6, 3)), np.repeat(hover[:, None], 3, axis=1))
-    few = lanes.gather(batch, np.array([2, 0]), 3)
-    assert not few._state.flags.c_contiguous
-    few.update(np.full(2, 0.03), np.zeros((6, 2)), np.zeros((6, 2)), np.repeat(hover[:, None], 2, axis=1))
+        tuned.update(np.float64(0.01 * step), [0.0] * 6, np.zeros(6), hover.tolist())
     assert len(k.update.signatures) == loaded

@@ -1,5 +1,5 @@
 """The controller's and the allocation's compiled kernels (control_kernels.py, allocation_kernels.py): against the
-vector forms and model.py's Python functions, CPython's math where the float forms used it, lane by lane."""
+vector forms and model.py's Python functions, CPython's math where the float forms used it."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from agno_msgs_free_pkg.control import AttitudeGains, FlightController, Position
 from agno_msgs_free_pkg.model import VehicleParams, body_torque, coriolis_matrix, euler_rate_matrix, inertia_tensor
 from test_kernels_speedup import controller_reference, reference_scale
 
-from agno_msgs_free_pkg import allocation_kernels, control_kernels, lanes
+from agno_msgs_free_pkg import allocation_kernels, control_kernels
 
 P = VehicleParams()
 SPECIAL = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1e-310, 1e-200, 1.0, 1e154, 1e200, 1e308, 1.7e308,
@@ -94,46 +94,7 @@ def test_update_matches_the_vector_form_with_the_tilt_limit_and_other_gains():
         np.testing.assert_allclose(ctl._tilt, tilt_next, rtol=1e-12, atol=1e-12)
 
 
-def lane_batch(rng: np.random.Generator, count: int) -> dict:
-    steps = [random_step(rng) for _ in range(count)]
-    return {"eta": np.stack([s[0] for s in steps], axis=-1), "eta_dot": np.stack([s[1] for s in steps], axis=-1),
-            "ref": Reference(*(np.stack([getattr(s[2], f) for s in steps], axis=-1)
-                               for f in ("eta", "eta_dot", "eta_ddot")))}
-
-
-def test_a_lane_is_its_run_bit_for_bit_whatever_the_batch():
-    rng = np.random.default_rng(4)
-    count, steps = 7, 40
-    batch = FlightController(P)
-    runs = [FlightController(P) for _ in range(count)]
-    alloc = ControlAllocator(P)
-    t = np.cumsum(rng.uniform(0.005, 0.02, (steps, count)), axis=0)
-    t[10, 3] = t[9, 3]  # a time that did not advance
-    for k in range(steps):
-        data = lane_batch(rng, count)
-        data["eta"][:2, 5] += 30.0  # far off: the tilt limit
-        data["ref"].eta_ddot[2, 6] = -40.0  # free fall asked: the thrust floor, rotor saturation
-        w = batch.update(t[k], data["eta"], data["eta_dot"], data["ref"])
-        u_q = alloc.allocate_within(w)
-        for b, run in enumerate(runs):
-            ref = Reference(data["ref"].eta[:, b], data["ref"].eta_dot[:, b], data["ref"].eta_ddot[:, b])
-            w_b = run.update(float(t[k, b]), data["eta"][:, b], data["eta_dot"][:, b], ref)
-            assert w[:, b].tobytes() == w_b.tobytes()
-            assert u_q[:, b].tobytes() == alloc.allocate_within(w_b).tobytes()
-            assert np.array(batch._tilt)[:, b].tolist() == run._tilt
-        # Part of the batch, in another order (a gather: F-order state): the same bits.
-        index = np.array([5, 1, 2])
-        sub = lanes.gather(batch, index, count)
-        w_sub = sub.update(t[k, index] + 0.01, data["eta"][:, index], data["eta_dot"][:, index],
-                           Reference(*(getattr(data["ref"], f)[:, index] for f in ("eta", "eta_dot", "eta_ddot"))))
-        for j, b in enumerate(index):
-            alone = lanes.gather(batch, np.array([b]), count)
-            w_one = alone.update(t[k, [b]] + 0.01, data["eta"][:, [b]], data["eta_dot"][:, [b]],
-                                 Reference(*(getattr(data["ref"], f)[:, [b]] for f in ("eta", "eta_dot", "eta_ddot"))))
-            assert w_sub[:, j].tobytes() == w_one[:, 0].tobytes()
-
-
-def test_one_run_raises_where_the_float_form_raised_and_lanes_do_not():
+def test_one_run_raises_where_the_float_form_raised():
     hold = Reference.hold(np.zeros(6))
     ctl = FlightController(P)
     ctl.update(0.0, np.zeros(6), np.zeros(6), hold)
@@ -145,13 +106,6 @@ def test_one_run_raises_where_the_float_form_raised_and_lanes_do_not():
     with pytest.raises(ValueError, match="math domain error"):  # math.sin(inf)
         fresh.update(0.0, np.r_[0, 0, 0, math.inf, 0, 0], np.zeros(6), hold)
     assert fresh._t == 0.0 and fresh._tilt is None  # t and d^ advanced, not the tilt filter
-    batch = FlightController(P)
-    batch.update(np.zeros(2), np.zeros((6, 2)), np.zeros((6, 2)), Reference(*(np.zeros((6, 2)),) * 3))
-    batch._tilt = [np.array([1e210, 0.0]), np.zeros(2), np.zeros(2), np.zeros(2)]
-    eta = np.zeros((6, 2))
-    eta[3, 1] = math.inf
-    w = batch.update(np.full(2, 0.01), eta, np.zeros((6, 2)), Reference(*(np.zeros((6, 2)),) * 3))
-    assert not np.isfinite(w[1:, 1]).all() and 0.0 < batch._tilt[0][0] < 1e210  # no exception: lanes go on
 
 
 def test_feasible_scale_matches_the_vectorized_rule_with_per_element_bounds():
@@ -167,16 +121,12 @@ def test_feasible_scale_matches_the_vectorized_rule_with_per_element_bounds():
     assert feasible_scale([0.0, 0.5], [2.0, -1.0], 1.0) == 0.5  # hand value: rotor 0 binds at its upper bound
 
 
-def test_allocation_lanes_are_their_runs_and_within_limits():
+def test_allocation_stays_within_the_rotor_limits():
     rng = np.random.default_rng(6)
     alloc = ControlAllocator(P)
     w = np.stack([rng.uniform(-10, 90, 300), *(rng.normal(size=(2, 300)) * 3), rng.normal(size=300) * 0.5])
-    u_q = alloc.allocate_within(w)
-    forces = alloc.matrix.shape[0]
-    assert u_q.shape == (forces, 300)
-    for b in range(300):
-        assert u_q[:, b].tobytes() == alloc.allocate_within(w[:, b]).tobytes()
-        assert u_q[:, b].tobytes() == alloc.allocate_within(np.asfortranarray(w[:, [b]]))[:, 0].tobytes()
+    u_q = np.stack([alloc.allocate_within(w[:, b]) for b in range(300)], axis=1)
+    assert u_q.shape == (alloc.matrix.shape[0], 300)
     rotor = np.kron(np.eye(2), np.linalg.inv(np.array([[1, 1, 1, 1], [0, P.arm_length, 0, -P.arm_length],
                                                        [-P.arm_length, 0, P.arm_length, 0],
                                                        [P.drag_ratio, -P.drag_ratio, P.drag_ratio, -P.drag_ratio]])))
@@ -188,19 +138,16 @@ def test_allocation_lanes_are_their_runs_and_within_limits():
 
 def test_building_them_loads_every_kernel_for_the_types_their_calls_pass():
     """No sample of a node waits on numba: a controller and an allocator load (or compile) their kernels when built,
-    and neither one run's calls nor lanes' (a gathered, F-order state among them) add a specialization."""
-    ctl, batch, alloc = FlightController(P), FlightController(P), ControlAllocator(P)
+    and their calls (a strided demand among them) add no specialization."""
+    ctl, alloc = FlightController(P), ControlAllocator(P)
     kernels = [control_kernels.update, allocation_kernels.allocate_within, allocation_kernels.feasible_scale,
                control_kernels.tilt_from_force, control_kernels.sig]
     loaded = [len(k.signatures) for k in kernels]
     assert min(loaded) >= 1
-    hold, three = Reference.hold(np.zeros(6)), Reference(*(np.zeros((6, 3)),) * 3)
+    hold = Reference.hold(np.zeros(6))
     for k in range(3):
         alloc.allocate_within(ctl.update(np.float64(0.01 * k), [0.0] * 6, np.zeros(6), hold))
-        alloc.allocate_within(batch.update(np.full(3, 0.01 * k), np.zeros((6, 3)), np.zeros((6, 3)), three))
-    few = lanes.gather(batch, np.array([2, 0]), 3)
-    alloc.allocate_within(np.asfortranarray(few.update(np.full(2, 0.03), np.zeros((6, 3))[:, [2, 0]],
-                                                       np.zeros((6, 2)), Reference.hold(np.zeros(6)))))
+    alloc.allocate_within(np.zeros((4, 3))[:, 1])
     feasible_scale([0.0] * 4, [1.0] * 4, 0.5)
     FlightController._tilt_from_force(np.array([0.0, 1.0, 9.0]), 0.3)
     assert [len(k.signatures) for k in kernels] == loaded

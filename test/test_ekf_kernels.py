@@ -9,8 +9,6 @@ from agno_msgs_free_pkg.estimators.ekf import _F_INDEX, EkfConfig, _Constants
 from agno_msgs_free_pkg.estimators.ekf_kernels import predict_correct, transition
 from agno_msgs_free_pkg.model import VehicleParams, wrap_angle
 
-from agno_msgs_free_pkg import lanes
-
 NOISE = _Constants(EkfConfig(), VehicleParams())
 B = 5
 
@@ -96,21 +94,17 @@ def test_an_indefinite_s_falls_back_to_elimination_and_a_singular_one_spoils_its
 
 
 def test_building_an_ekf_loads_every_kernel_for_the_types_its_updates_pass():
-    """No sample of a node waits on numba: the first EKF built loads (or compiles) the kernels, and neither one
-    filter's updates nor lanes' add a specialization (a new one would compile on the first sample, ~10 s)."""
+    """No sample of a node waits on numba: the first EKF built loads (or compiles) the kernels, and a filter's updates
+    add no specialization (a new one would compile on the first sample, ~10 s)."""
     from agno_msgs_free_pkg.estimators import make_estimator
 
-    one, batch = make_estimator("ekf"), make_estimator("ekf")
+    one = make_estimator("ekf")
     kernels = [ekf_kernels.update]  # the only one an update calls from Python
     loaded = [len(k.signatures) for k in kernels]
     assert min(loaded) >= 1
     hover = np.array([45.0, 0.0, 0.0, 0.0])
     for k in range(3):
-        one.update(0.01 * k, np.zeros(6), np.zeros(6), hover)
-        batch.update(np.full(3, 0.01 * k), np.zeros((6, 3)), np.zeros((6, 3)), np.repeat(hover[:, None], 3, axis=1))
-    few = lanes.gather(batch, np.array([2, 0]), 3)  # its state in F order (fancy indexing)
-    assert not few._x.flags.c_contiguous
-    few.update(np.full(2, 0.03), np.zeros((6, 2)), np.zeros((6, 2)), np.repeat(hover[:, None], 2, axis=1))
+        one.update(0.01 * k, np.zeros(6), np.zeros((6, 2))[:, 1], hover.tolist())
     assert [len(k.signatures) for k in kernels] == loaded
 
 

@@ -21,9 +21,8 @@ Safety, whatever the estimates and their timing:
   out) is put back on the wall; its velocity then brakes within the acceleration limit.
 * ``update`` times must be finite and increase: otherwise ValueError and the state is unchanged.
 
-Implementation: the step is one compiled kernel (numba), admittance_kernels.update, looping over B lanes: one
-filter is B = 1; on lanes (B runs, lanes.py) the state is (6, B) arrays. A lane's bits do not depend on B. It (and
-numba) loads when the first filter is built.
+Implementation: the step is one compiled kernel (numba), admittance_kernels.update (one filter is its B = 1). It
+(and numba) loads when the first filter is built.
 """
 
 from __future__ import annotations
@@ -34,7 +33,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import lanes
 from .bounds import Bound, check_fields
 from .contact import DEAD_BAND_BOUNDS, dead_band
 from .control import Reference
@@ -114,8 +112,7 @@ class AdmittanceConfig:
 
 class _Constants:
     """A config and start pose (4,) as the kernels' constants (8, 4) (admittance_kernels' rows), the start as eta
-    and eta_d at rest at the start (3, 6) (the default desired): in one object, which lanes.gather and scatter
-    gather pass over (they take a filter's arrays for its per-lane state)."""
+    and eta_d at rest at the start (3, 6) (the default desired)."""
 
     def __init__(self, config: AdmittanceConfig, start: np.ndarray) -> None:
         self.table = np.array([config.mass, config.damping, config.stiffness, config.velocity_limit,
@@ -123,16 +120,6 @@ class _Constants:
         self.start = np.zeros(6)
         self.start[list(CHANNELS)] = start
         self.at_start = np.array([self.start, np.zeros(6), np.zeros(6)])
-
-
-def _lane_columns(values: np.ndarray, count: int) -> np.ndarray:
-    """Lanes' values, (n,) for every lane or (n, count), as a C-contiguous, writable float (n, count) array: the
-    layout the kernels were loaded for (gather's F-order state, or a read-only view, would compile another
-    specialization). values itself if it is one already."""
-    columns = values.reshape(len(values), -1)
-    if columns.shape[1] != count:
-        columns = np.broadcast_to(columns, (len(columns), count))
-    return columns if columns.flags.c_contiguous and columns.flags.writeable else columns.copy()
 
 
 def _desired(desired: Reference) -> np.ndarray:
@@ -176,9 +163,9 @@ class AdmittanceFilter:
         at any time t only sets it (dt = 0)."""
         self._t = None
 
-    def healthy(self) -> bool | np.ndarray:
-        """Whether the reference state is finite (per lane)."""
-        return lanes.isfinite(sum(lanes.rows(self._pos)) + sum(lanes.rows(self._vel)) + sum(lanes.rows(self._acc)))
+    def healthy(self) -> bool:
+        """Whether the reference state is finite."""
+        return math.isfinite(sum(self._pos.tolist()) + sum(self._vel.tolist()) + sum(self._acc.tolist()))
 
     def with_config(self, config: AdmittanceConfig) -> AdmittanceFilter:
         """A filter with ``config`` that continues this one's reference (start pose, state, time)."""
@@ -192,45 +179,29 @@ class AdmittanceFilter:
         values = np.array(wrench, dtype=float).reshape(-1)
         return len(values) == 4 and self._kernels.usable(values.reshape(4, 1), 0, self._constants.table)
 
-    def update(self, t: float | np.ndarray, wrench, desired: Reference | None = None,
-               hold: bool | np.ndarray = False) -> Reference:
+    def update(self, t: float, wrench, desired: Reference | None = None, hold: bool = False) -> Reference:
         """Advance to time t (s) with the estimate wrench = [f_x, f_y, f_z, m_z] (world, N, N m).
 
         desired: eta_d trajectory (default: hold the start pose). hold: ignore the wrench and brake to rest.
         An unusable wrench (see ``usable``) is a hold. Raises ValueError (state unchanged) if t is not finite
         or not after the previous update, or desired is not finite.
-
-        Lanes (B runs from the start pose, lanes.py): t (B,), wrench (4, B) and hold (a bool or (B,) bools) give a
-        reference of (6, B) arrays; an unusable wrench holds its own lane. Nothing is checked (the caller keeps
-        each lane's times increasing); desired must be None and the dead band off.
         """
         primed = self._t is not None
-        parts = (self._pos, self._vel, self._acc)
+        t = float(t)
+        if not math.isfinite(t) or (primed and not t > self._t):
+            raise ValueError(f"AdmittanceFilter: time must be finite and increase, got t={t} after {self._t}")
+        dt = np.array([t - self._t if primed else 0.0])
         # A hold reaches the kernel as an unusable (NaN) estimate, which it holds: a hold never reads the estimate.
-        if not (type(t) is np.ndarray and t.ndim):
-            t = float(t)
-            if not math.isfinite(t) or (primed and not t > self._t):
-                raise ValueError(f"AdmittanceFilter: time must be finite and increase, got t={t} after {self._t}")
-            dt = np.array([t - self._t if primed else 0.0])
-            estimate = np.array(wrench, dtype=float).reshape(-1)
-            if len(estimate) != 4 or hold:
-                estimate = np.full(4, math.nan)
-            elif self._dead_band and self.usable(estimate):
-                estimate = dead_band(estimate, self.config.dead_band, self.config.dead_band_softness)
-            estimate = estimate[:, None]
-            state = [part[:, None] for part in parts]  # views of the (6,) state, which the kernel updates in place
-        else:
-            if desired is not None or self._dead_band:
-                raise ValueError("AdmittanceFilter: lanes take desired=None and the dead band off only")
-            count = len(t)
-            dt = np.asarray(t - self._t, dtype=float) if primed else np.zeros(count)  # > 0: the times increase
-            estimate = np.asarray(wrench, dtype=float)
-            estimate = _lane_columns(np.where(hold, math.nan, estimate.reshape(4, -1)) if len(estimate) == 4
-                                     else np.full(4, math.nan), count)
-            self._pos, self._vel, self._acc = state = [_lane_columns(part, count) for part in parts]
+        estimate = np.array(wrench, dtype=float).reshape(-1)
+        if len(estimate) != 4 or hold:
+            estimate = np.full(4, math.nan)
+        elif self._dead_band and self.usable(estimate):
+            estimate = dead_band(estimate, self.config.dead_band, self.config.dead_band_softness)
         eta_d = self._constants.at_start if desired is None else _desired(desired)
         self._t = t
-        self._kernels.update(*state, estimate, dt, primed, eta_d, self._constants.table)
+        # Views of the (6,) state, which the kernel updates in place.
+        self._kernels.update(self._pos[:, None], self._vel[:, None], self._acc[:, None], estimate[:, None], dt, primed,
+                             eta_d, self._constants.table)
         return self.reference()
 
     def reference(self) -> Reference:

@@ -11,7 +11,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import lanes
 from .bounds import Bound
 from .model import VehicleParams
 
@@ -58,24 +57,22 @@ class RotorLimits:
         return self.params.max_thrust_per_uav / 4
 
     def _demanded(self, u_q) -> np.ndarray:
-        """Unclipped rotor forces (8,: UAV 1's F_11..F_14, then UAV 2's; (8, B) for u_q (8, B)) for the per-UAV
-        commands u_q (N)."""
-        u_q = np.asarray(u_q, dtype=float)
-        return lanes.matvec(self._to_rotors, u_q if u_q.ndim == 2 and len(u_q) == 8 else np.reshape(u_q, 8))
+        """Unclipped rotor forces (8,: UAV 1's F_11..F_14, then UAV 2's) for the per-UAV commands u_q (N)."""
+        return self._to_rotors @ np.reshape(np.asarray(u_q, dtype=float), 8)
 
     def _clipped(self, u_q) -> np.ndarray:
-        """Rotor forces (8, or (8, B)), each clipped to its range."""
+        """Rotor forces (8,), each clipped to its range."""
         forces = self._demanded(u_q)
         np.maximum(forces, 0.0, out=forces)  # in place: np.clip costs several times more on 8 values
         np.minimum(forces, self.max_rotor_thrust, out=forces)
         return forces
 
     def rotor_forces(self, u_q: np.ndarray) -> np.ndarray:
-        """Rotor forces F (2x4, N; 2x4xB for u_q (8, B)) for the per-UAV commands, each clipped to its range
+        """Rotor forces F (2x4, N) for the per-UAV commands, each clipped to its range
         (per-rotor clipping, as real ESCs do: a saturated command changes the other axes too; see
         ControlAllocator.allocate_within)."""
         forces = self._clipped(u_q)
-        return forces.reshape(2, 4, *forces.shape[1:])
+        return forces.reshape(2, 4)
 
     def saturates(self, u_q: np.ndarray, tolerance: float = 1e-9) -> bool:
         """Whether clipping changes u_q: some rotor force outside [0, max] by more than tolerance (N)."""
@@ -83,8 +80,8 @@ class RotorLimits:
         return bool(forces.min() < -tolerance or forces.max() > self.max_rotor_thrust + tolerance)
 
     def produced(self, u_q: np.ndarray) -> np.ndarray:
-        """Per-UAV [T_qj, tau_j] actually produced after rotor saturation (8,; (8, B) for u_q (8, B))."""
-        return lanes.matvec(self._from_rotors, self._clipped(u_q))
+        """Per-UAV [T_qj, tau_j] actually produced after rotor saturation (8,)."""
+        return self._from_rotors @ self._clipped(u_q)
 
     def rotor_speeds(self, u_q: np.ndarray) -> np.ndarray:
         """Rotor angular speeds S_ji = sqrt(F_ji / k_t) (rad/s), 2x4."""
@@ -127,25 +124,24 @@ class ControlAllocator:
         _kernels()  # loaded before a node's first sample
 
     def allocate(self, wrench_des: np.ndarray) -> np.ndarray:
-        """u_q (8,) for the desired total [T, tau_x, tau_y, tau_z] (N, N m, body frame); (8, B) for B lanes'."""
-        return lanes.matvec(self.matrix, wrench_des)
+        """u_q (8,) for the desired total [T, tau_x, tau_y, tau_z] (N, N m, body frame)."""
+        return self.matrix @ np.asarray(wrench_des, dtype=float)
 
     def allocate_within(self, wrench_des: np.ndarray) -> np.ndarray:
         """Like :meth:`allocate`, but shrinks the demand so that no rotor leaves [0, max_thrust_per_uav / 4]:
         yaw torque gives way first, then roll/pitch torque, thrust last (yaw authority from rotor drag is
-        the weakest). Returns u_q (8,); (8, B) for B lanes' demands (4, B) (allocation_kernels.allocate_within)."""
+        the weakest). Returns u_q (8,) (allocation_kernels.allocate_within, its one lane)."""
         wrench_des = np.asarray(wrench_des, dtype=float)
-        if len(wrench_des) != 4 or wrench_des.ndim > 2:
-            raise ValueError(f"ControlAllocator.allocate_within: expected [T, tau] (4,) or (4, B), got "
-                             f"{wrench_des.shape}")
-        demand = lanes.columns(wrench_des)
-        u_q = np.empty((8, demand.shape[1]))
+        if wrench_des.shape != (4,):
+            raise ValueError(f"ControlAllocator.allocate_within: expected [T, tau] (4,), got {wrench_des.shape}")
+        u_q = np.empty((8, 1))
+        demand = np.ascontiguousarray(wrench_des).reshape(4, 1)
         _kernels().allocate_within(demand, self._per_rotor, self._lower, self._upper, self.matrix, u_q)
-        return u_q if wrench_des.ndim == 2 else u_q[:, 0]
+        return u_q[:, 0]
 
     def total(self, u_q: np.ndarray) -> np.ndarray:
-        """[T, tau] = Gamma u_q (eq. 6); (4, B) for B lanes'."""
-        return lanes.matvec(self.gamma, u_q)
+        """[T, tau] = Gamma u_q (eq. 6)."""
+        return self.gamma @ np.asarray(u_q, dtype=float)
 
 
 @functools.cache
@@ -176,12 +172,11 @@ class CarrierActuators:
         self.allocator = ControlAllocator(params)
 
     def produced(self, u_q: np.ndarray) -> np.ndarray:
-        """[T, tau] (4,) for u_q (8,); (4, B) for B lanes' u_q (8, B)."""
-        u_q = np.asarray(u_q, dtype=float)
-        columns = lanes.columns(u_q if u_q.ndim == 2 and len(u_q) == 8 else np.reshape(u_q, 8))
-        out = np.empty((4, columns.shape[1]))
-        _kernels().carrier_produced(columns, *self.matrices(), self.limits.max_rotor_thrust, out)
-        return out if u_q.ndim == 2 else out[:, 0]
+        """[T, tau] (4,) for u_q (8,)."""
+        out = np.empty((4, 1))
+        _kernels().carrier_produced(np.reshape(np.asarray(u_q, dtype=float), (8, 1)), *self.matrices(),
+                                    self.limits.max_rotor_thrust, out)
+        return out[:, 0]
 
     def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(to_rotors, from_rotors, gamma): the kernel's matrices (8x8, 8x8, 4x8)."""

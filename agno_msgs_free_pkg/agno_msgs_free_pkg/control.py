@@ -25,20 +25,19 @@ from __future__ import annotations
 
 import errno
 import functools
+import math
 import os
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import lanes
 from .bounds import Bound, check_fields
 from .model import VehicleParams, wrap_angle  # noqa: F401 (wrap_angle: imported from here too)
 
 
 @dataclass(frozen=True)
 class Reference:
-    """Reference trajectory in eta coordinates: eta (m, rad), eta_dot, eta_ddot, each (6,) in world ENU / ZXY, or
-    (6, B) for B lanes (lanes.py).
+    """Reference trajectory in eta coordinates: eta (m, rad), eta_dot, eta_ddot, each (6,) in world ENU / ZXY.
 
     Only x, y, z and psi are commanded; phi and theta entries are zero (the position loop sets the tilt).
     """
@@ -147,16 +146,14 @@ class FlightController:
     """Position (adaptive backstepping) + attitude (NFTSMC) control: measured state and reference ->
     desired total [T, tau_x, tau_y, tau_z] (N, N m, body FLU).
 
-    An update is one compiled kernel (control_kernels.update) for one run and for B lanes (lanes.py): the running
-    state is kept as lists of lane values (floats for one run, (B,) arrays for lanes), which lanes.gather
-    and scatter walk; test_control_kernels checks the kernel against the vector forms of the
-    module docstring."""
+    An update is one compiled kernel (control_kernels.update, its one lane); the running state is kept as lists of
+    floats; test_control_kernels checks the kernel against the vector forms of the module docstring."""
 
     def __init__(self, params: VehicleParams = VehicleParams(), position: PositionGains = PositionGains(),
                  attitude: AttitudeGains = AttitudeGains()) -> None:
         self.params, self.position_gains, self.attitude_gains = params, position, attitude
         self._kernels = _kernels()
-        self._constants = _Constants(self._kernels.constants(params, position, attitude))
+        self._gains = self._kernels.constants(params, position, attitude)  # the kernel's (34,): rigid body and gains
         self.reset()
 
     def reset(self) -> None:
@@ -173,9 +170,9 @@ class FlightController:
     def disturbance(self, value) -> None:
         self._disturbance = np.asarray(value, dtype=float).reshape(3).tolist()
 
-    def healthy(self) -> bool | np.ndarray:
-        """Whether the running state (adapted disturbance, tilt command filter, time) is finite (per lane)."""
-        return lanes.isfinite(sum(self._disturbance) + sum(self._tilt or ()) + (0.0 if self._t is None else self._t))
+    def healthy(self) -> bool:
+        """Whether the running state (adapted disturbance, tilt command filter, time) is finite."""
+        return math.isfinite(sum(self._disturbance) + sum(self._tilt or ()) + (0.0 if self._t is None else self._t))
 
     def with_gains(self, position: PositionGains, attitude: AttitudeGains) -> FlightController:
         """A controller with new gains that continues this one's state (the adapted disturbance, re-clipped to
@@ -188,56 +185,37 @@ class FlightController:
             new._t = self._t
         return new
 
-    def update(self, t: float | np.ndarray, eta: np.ndarray, eta_dot: np.ndarray, ref: Reference) -> np.ndarray:
+    def update(self, t: float, eta: np.ndarray, eta_dot: np.ndarray, ref: Reference) -> np.ndarray:
         """Desired [T (N), tau (N m, body FLU)] (4,) at time t (s) for the measured eta, eta_dot (6,) and the
-        reference; or (4, B) for B lanes: t (B,), eta, eta_dot and the reference's arrays (6, B).
+        reference.
 
-        One run raises where Python's float math does (lanes get inf or nan there; the controller node resets on an
-        ArithmeticError): ValueError for an infinite measured or reference angle (math.sin, cos: after t and d^
-        advanced, not the tilt filter), OverflowError where a power of the NFTSMC overflows from finite values
-        (``**``: after the whole state advanced)."""
+        Raises where Python's float math does (the controller node resets on an ArithmeticError): ValueError for an
+        infinite measured or reference angle (math.sin, cos: after t and d^ advanced, not the tilt filter),
+        OverflowError where a power of the NFTSMC overflows from finite values (``**``: after the whole state
+        advanced)."""
         first = self._t is None
-        state = [t, 0.0 if first else self._t, *self._disturbance, *(self._tilt or (0.0,) * 4)]
-        one = not (type(t) is np.ndarray and t.ndim)
+        state = np.array([t, 0.0 if first else self._t, *self._disturbance, *(self._tilt or (0.0,) * 4)],
+                         dtype=float)[:, None]
         vectors = (eta, eta_dot, ref.eta, ref.eta_dot, ref.eta_ddot)
-        if one:
-            state = np.array(state, dtype=float)[:, None]
-            signals = np.concatenate(vectors)[:, None]
-            if signals.shape != (30, 1):
-                raise ValueError("FlightController.update: eta, eta_dot and the reference's arrays (6,) for one run, "
-                                 f"got {[np.shape(v) for v in vectors]}")
-            if signals.dtype != np.float64:
-                signals = signals.astype(float)
-        else:  # a lane value may be one float for all (a state before the first update, a reference of one run)
-            values, state, signals = state, np.empty((9, len(t))), np.empty((30, len(t)))
-            for i, v in enumerate(values):
-                state[i] = v
-            for i, v in enumerate(vectors):
-                signals[6 * i:6 * i + 6] = np.reshape(v, (6, -1))
-        kernels, out = self._kernels, np.empty((13, state.shape[1]))
-        kernels.update(state, signals, first, self._constants.k, out)
-        if one:
-            self._t, *state, status = out[4:, 0].tolist()
-            self._disturbance = state[:3]
-            if status == kernels.DOMAIN:
-                raise ValueError("math domain error")
-            self._tilt = state[3:]
-            if status == kernels.OVERFLOW:
-                raise _overflow()
-            return out[:4, 0]
-        self._t, self._disturbance, self._tilt = out[4], list(out[5:8]), list(out[8:12])
-        return out[:4]
+        signals = np.concatenate(vectors)[:, None]
+        if signals.shape != (30, 1):
+            raise ValueError("FlightController.update: eta, eta_dot and the reference's arrays (6,), got "
+                             f"{[np.shape(v) for v in vectors]}")
+        if signals.dtype != np.float64:
+            signals = signals.astype(float)
+        kernels, out = self._kernels, np.empty((13, 1))
+        kernels.update(state, signals, first, self._gains, out)
+        self._t, *state, status = out[4:, 0].tolist()
+        self._disturbance = state[:3]
+        if status == kernels.DOMAIN:
+            raise ValueError("math domain error")
+        self._tilt = state[3:]
+        if status == kernels.OVERFLOW:
+            raise _overflow()
+        return out[:4, 0]
 
     @staticmethod
     def _tilt_from_force(force, yaw: float) -> tuple[float, float]:
         """(phi, theta) that point body z along the world force (3,) at the yaw (control_kernels.tilt_from_force)."""
         fx, fy, fz = np.asarray(force, dtype=float).tolist()
         return _kernels().tilt_from_force(fx, fy, fz, float(yaw))
-
-
-class _Constants:
-    """The kernels' constants (control_kernels.constants: rigid body and gains) in one object, which lanes.gather
-    and scatter pass over (they take a controller's lists for its per-lane state)."""
-
-    def __init__(self, k: np.ndarray) -> None:
-        self.k = k

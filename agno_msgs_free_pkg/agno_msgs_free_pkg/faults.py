@@ -261,7 +261,7 @@ class DelayLine:
     ``arrived(k)`` the indices of the samples that arrive at step k, in order. With an rng it draws one uniform per
     sample whatever the jitter (runs with another jitter see the same stream); jitter > 0 needs one. Times are
     integer nanoseconds, so a latency of n dt arrives exactly n steps later. The whole schedule is drawn at once
-    (the same stream as one draw per step), so the closed loop and its lanes share it."""
+    (the same stream as one draw per step), so the Python and the compiled closed loop share it."""
 
     def __init__(self, config: OdometryLatency, rng: np.random.Generator | None, dt: float, steps: int) -> None:
         if config.jitter > 0 and not isinstance(rng, np.random.Generator):

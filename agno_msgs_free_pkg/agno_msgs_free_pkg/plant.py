@@ -8,28 +8,23 @@ What the plant may do that the flight stack does not know (model mismatch, each 
 than the model's (pass it as ``params`` with the nominal actuators), a CoM away from the point the actuators' [T, tau]
 refer to, static or sliding (:class:`ShiftingCom`), and rotors whose thrust coefficient is off or whose thrust lags the
 command (:class:`RotorErrors`). ``step`` always reports the nominal [T, tau] of the commands: what the stack believes.
-
-A :class:`RigidBodyPlant` built with B bodies integrates B such runs side by side with the same code (lanes.py): every
-scalar of the equations is then a (B,) array, one entry per run.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import allocation, lanes
+from . import allocation
 from .allocation import CarrierActuators
 from .bounds import Bound
 from .model import (
     E3,
     VehicleParams,
-    body_rates_to_euler_rates,
-    euler_from_quaternion,
     quad_inertia,
     quaternion_from_euler,
     rotation_from_quaternion,
@@ -37,10 +32,7 @@ from .model import (
 from .vehicles import RotorAllocator
 
 HumanWrench = Callable[[float], np.ndarray]
-"""t (s) -> [f_world (N), torque_world (N m)]: what the person applies, in the world frame ((6, B) or 6 lane values
-for a plant of B lanes: the lanes share the clock)."""
-LaneValue = float | np.ndarray
-"""A float, or a (B,) array with one entry per run (lanes.py)."""
+"""t (s) -> [f_world (N), torque_world (N m)] (6,): what the person applies, in the world frame."""
 
 
 def no_push(_t: float) -> np.ndarray:
@@ -77,27 +69,15 @@ class ShiftingCom:
                 raise ValueError(f"ShiftingCom: {name} must be finite and >= 0 s, got {value!r}")
             object.__setattr__(self, name, float(value))
 
-    @classmethod
-    def lanes(cls, offsets) -> ShiftingCom:
-        """B CoM offsets side by side (lanes.py), each a ShiftingCom or 3 values (static: it starts and ends there):
-        one whose fields are lane values, so that ``at(t)`` gives lane k what offsets[k] gives."""
-        each = [c if isinstance(c, ShiftingCom) else cls(fixed := _com("ShiftingCom.lanes", "offset", c), fixed, 0.0)
-                for c in offsets]
-        stacked = object.__new__(cls)  # no __post_init__: its checks are per offset, and each passed them
-        for name in ("start", "end"):
-            object.__setattr__(stacked, name, tuple(np.array(v) for v in zip(*(getattr(c, name) for c in each))))
-        for name in ("t0", "ramp"):
-            object.__setattr__(stacked, name, np.array([getattr(c, name) for c in each]))
-        return stacked
-
-    def at(self, t: float) -> tuple[LaneValue, LaneValue, LaneValue]:
-        """The CoM offset (body m) at time t (s)."""
+    def at(self, t: float) -> tuple[float, float, float]:
+        """The CoM offset (body m) at time t (s) (loop_kernels.run has the same in its plant step)."""
         t0, ramp = self.t0, self.ramp
-        ops = lanes.of(t0)
-        a = (t - t0) / ops.where(ramp > 0, ramp, 1.0)  # used inside a ramp only; a jump's (ramp 0) stays finite
-        inside = [lo + a * (hi - lo) for lo, hi in zip(self.start, self.end)]
-        # Whole 3-vectors per where (lanes: (3, B) arrays): three calls, not seven.
-        return tuple(ops.where(t <= t0, self.start, ops.where(t >= t0 + ramp, self.end, inside)))
+        if t <= t0:
+            return self.start
+        if t >= t0 + ramp:
+            return self.end
+        a = (t - t0) / ramp
+        return tuple(lo + a * (hi - lo) for lo, hi in zip(self.start, self.end))
 
 
 ROTOR_ERROR_BOUNDS = {
@@ -135,24 +115,17 @@ class ImperfectRotors:
     dt)``: the [T, tau] the body feels over the next dt s: per rotor, the nominally clipped thrust through the lag
     (exact first-order response to a command held over dt, averaged over it; the first call starts at the command),
     times its thrust scale in the thrust rows (T, tau_x, tau_y) and unscaled in the drag row (tau_z): one compiled
-    kernel (plant_kernels.rotor_acting) for one run and lanes.
+    kernel (plant_kernels.rotor_acting; loop_kernels.run calls it too)."""
 
-    errors: one RotorErrors, or B runs' side by side (a sequence, lanes.py; the carrier's actuators only): ``acting``
-    then takes commands (8, B) and gives lane k, (4, B), what ImperfectRotors(nominal, errors[k]) gives."""
-
-    def __init__(self, nominal, errors: RotorErrors | Sequence[RotorErrors]) -> None:
-        per_lane = not isinstance(errors, RotorErrors)
-        if per_lane and not isinstance(nominal, CarrierActuators):
-            raise ValueError("ImperfectRotors: per-lane errors need the carrier's actuators (CarrierActuators), got "
-                             f"{type(nominal).__name__}")
+    def __init__(self, nominal, errors: RotorErrors) -> None:
         if isinstance(nominal, CarrierActuators):
             limits = nominal.limits
             self.matrix = nominal.allocator.gamma @ np.kron(np.eye(2), limits.mixer)
             to_rotors, top = limits._to_rotors, limits.max_rotor_thrust
             kernels = allocation._kernels()
 
-            def forces(command: np.ndarray) -> np.ndarray:  # rotor-major (8, B)
-                out = np.empty((8, command.shape[1]))
+            def forces(command: np.ndarray) -> np.ndarray:  # rotor-major (8, 1)
+                out = np.empty((8, 1))
                 kernels.carrier_forces(command, to_rotors, top, out)
                 return out
             self._forces = forces
@@ -166,19 +139,16 @@ class ImperfectRotors:
         else:
             raise ValueError(f"ImperfectRotors: needs CarrierActuators or a vehicles.RotorAllocator, got {nominal!r}")
         n = self.matrix.shape[1]
-        scales = []
-        for each in errors if per_lane else (errors,):
-            scale = each.thrust_scale or (1.0,) * (n // per_scale)
-            if len(scale) * per_scale != n:
-                raise ValueError(f"RotorErrors.thrust_scale: expected {what} values, got {len(scale)}")
-            scales.append(np.repeat(scale, per_scale))
-        self.nominal, self.errors = nominal, tuple(errors) if per_lane else errors
-        tau = np.array([e.time_constant for e in (errors if per_lane else (errors,))])
-        # Per lane (one run: one lane): the thrust scales (n, B), whether it lags and its time constant (1 s in the
-        # lanes without lag: their unused quotients stay finite).
-        self.scale, self.lag, self.tau = np.stack(scales, axis=-1), tau > 0, np.where(tau > 0, tau, 1.0)
-        self._lanes = per_lane
-        self._lagged = np.zeros((n, len(tau)))  # per-rotor thrust (N, nominal units) at the end of the last step
+        scale = errors.thrust_scale or (1.0,) * (n // per_scale)
+        if len(scale) * per_scale != n:
+            raise ValueError(f"RotorErrors.thrust_scale: expected {what} values, got {len(scale)}")
+        self.nominal, self.errors = nominal, errors
+        # The kernel's one lane: the thrust scales (n, 1), whether the thrust lags and its time constant (1 s without
+        # lag: the unused quotients stay finite).
+        tau = errors.time_constant
+        self.scale = np.repeat(scale, per_scale)[:, None]
+        self.lag, self.tau = np.array([tau > 0]), np.array([tau if tau > 0 else 1.0])
+        self._lagged = np.zeros((n, 1))  # per-rotor thrust (N, nominal units) at the end of the last step
         self._primed = False
         self._kernels = _kernels()
 
@@ -186,18 +156,17 @@ class ImperfectRotors:
         return self.nominal.produced(command)
 
     def acting(self, command, dt: float) -> np.ndarray:
-        command = np.asarray(command, dtype=float)
-        target = self._forces(lanes.columns(command))
-        out = np.empty((4, target.shape[1]))
+        target = self._forces(np.asarray(command, dtype=float).reshape(-1, 1))
+        out = np.empty((4, 1))
         self._kernels.rotor_acting(target, self.matrix, self.scale, self.lag, self.tau, self._lagged, self._primed,
                                    float(dt), out)
         self._primed = True
-        return out if self._lanes else out[:, 0]
+        return out[:, 0]
 
 
 @dataclass(frozen=True)
 class PlantState:
-    """Each field (n,) for one run, or (n, B) for B lanes (a RigidBodyPlant of B bodies; from_vector: one run)."""
+    """Each field (n,)."""
 
     position: np.ndarray
     velocity: np.ndarray
@@ -213,16 +182,15 @@ class PlantState:
 
     @classmethod
     def from_columns(cls, x: np.ndarray) -> PlantState:
-        """The state of the flat x (13,) or (13, B) [p, v, q, omega] whose quaternion is normalized already (the
-        RK4's output): views of x, not copies."""
+        """The state of the flat x (13,) [p, v, q, omega] whose quaternion is normalized already (the RK4's output):
+        views of x, not copies."""
         return cls(x[0:3], x[3:6], x[6:10], x[10:13])
 
     def measurement(self) -> tuple[np.ndarray, np.ndarray]:
         """(eta(), eta_dot()), compiled (plant_kernels.measurement: one quaternion -> Euler conversion)."""
-        x = lanes.columns(self.as_vector())
-        eta, eta_dot = np.empty((6, x.shape[1])), np.empty((6, x.shape[1]))
-        _kernels().measurement(x, eta, eta_dot)
-        return (eta, eta_dot) if self.position.ndim > 1 else (eta[:, 0], eta_dot[:, 0])
+        eta, eta_dot = np.empty((6, 1)), np.empty((6, 1))
+        _kernels().measurement(self.as_vector()[:, None], eta, eta_dot)
+        return eta[:, 0], eta_dot[:, 0]
 
     @classmethod
     def at_rest(cls, eta: np.ndarray | None = None) -> PlantState:
@@ -231,12 +199,11 @@ class PlantState:
 
     def eta(self) -> np.ndarray:
         """[x, y, z, phi, theta, psi] (world ENU, ZXY Euler)."""
-        return np.concatenate([self.position, euler_from_quaternion(lanes.rows(self.quaternion))])
+        return self.measurement()[0]
 
     def eta_dot(self) -> np.ndarray:
         """[v_world, Euler rates] (m/s, rad/s)."""
-        xi = euler_from_quaternion(lanes.rows(self.quaternion))
-        return np.concatenate([self.velocity, body_rates_to_euler_rates(xi, lanes.rows(self.body_rate))])
+        return self.measurement()[1]
 
 
 @functools.cache
@@ -266,108 +233,67 @@ class RigidBodyPlant:
         of each step): where the true CoM is relative to the point the actuators' [T, tau] refer to (a shifted
         payload): about the CoM the thrust then has the moment -c x (0, 0, T), which the body feels but ``step`` does
         not report (it returns the [T, tau] produced about the nominal point: what the flight stack knows).
-        rotor_errors: what the rotors really produce (:class:`ImperfectRotors`); ``step`` still reports the nominal.
-
-        Lanes (lanes.py): ``params`` a list or tuple of B rigid bodies flies B runs side by side, all from rest at
-        the origin (``state`` None): lane k integrates what this plant with params[k], com_offset[k] and
-        rotor_errors[k] does (to rounding in the matrix products). The actuators are then the shared carrier's
-        (CarrierActuators, required), and com_offset (3 values or a ShiftingCom) and rotor_errors (RotorErrors or
-        None) are one per lane. ``step`` takes u_q (8, B) and returns (4, B), ``human(t)`` gives (6, B) or 6 lane
-        values, ``true_wrench`` is (6, B) and the state's fields (n, B); attachment_wrenches is for one run."""
+        rotor_errors: what the rotors really produce (:class:`ImperfectRotors`); ``step`` still reports the nominal."""
         if substeps < 1:
             raise ValueError(f"RigidBodyPlant: substeps must be >= 1, got {substeps}")
         self.substeps = substeps
-        self._erring: np.ndarray | None = None  # lanes: which have rotor errors (None: all or none)
-        if isinstance(params, list | tuple):
-            self._lanes(params, state, actuators, com_offset, rotor_errors)
-        else:
-            self.params = params
-            self.com_offset = com_offset if isinstance(com_offset, ShiftingCom) else _com(
-                "RigidBodyPlant", "com_offset", com_offset)
-            self.actuators = CarrierActuators(params) if actuators is None else actuators
-            self.rotors = None if rotor_errors is None else ImperfectRotors(self.actuators, rotor_errors)
-            self._ops = lanes.floats  # picked once: per call, each type check costs what a float op does
-            self._constants = np.array(_rigid_body(params))[:, None]  # (5, 1): the kernels' one lane
-            self.state = state if state is not None else PlantState.at_rest()
+        self.params = params
+        self.com_offset = com_offset if isinstance(com_offset, ShiftingCom) else _com(
+            "RigidBodyPlant", "com_offset", com_offset)
+        self.actuators = CarrierActuators(params) if actuators is None else actuators
+        self.rotors = None if rotor_errors is None else ImperfectRotors(self.actuators, rotor_errors)
+        self._constants = np.array(_rigid_body(params))[:, None]  # (5, 1): the kernels' one lane
+        self.state = state if state is not None else PlantState.at_rest()
         if isinstance(self.actuators, CarrierActuators):  # the carrier's rotors and allocator (component view)
             self.limits, self.allocator = self.actuators.limits, self.actuators.allocator
         self._kernels = _kernels()
         self.time = 0.0
         self._last_push: tuple | None = None  # (human, t, human(t)): see _push
 
-    def _lanes(self, bodies, state, actuators, com_offsets, rotor_errors) -> None:
-        """The constructor's lanes part (see its docstring): checks the per-lane arguments and sets their state."""
-        count = len(bodies)
-        if not isinstance(actuators, CarrierActuators):
-            raise ValueError("RigidBodyPlant lanes: the carrier's actuators (allocation.CarrierActuators) only, got "
-                             f"{type(actuators).__name__}: run other vehicles one at a time")
-        if count == 0 or not isinstance(com_offsets, list | tuple) or not isinstance(rotor_errors, list | tuple) \
-                or len(com_offsets) != count or len(rotor_errors) != count:
-            raise ValueError("RigidBodyPlant lanes: one body, CoM offset and rotor errors (or None) per lane, got "
-                             f"{count} bodies, com_offset {com_offsets!r:.60}, rotor_errors {rotor_errors!r:.60}")
-        if state is not None:
-            raise ValueError("RigidBodyPlant lanes: the runs start at rest (state None)")
-        self.params, self.actuators = tuple(bodies), actuators
-        self.com_offset = ShiftingCom.lanes(com_offsets)
-        erring = np.array([e is not None for e in rotor_errors])
-        self.rotors = ImperfectRotors(actuators, [e or RotorErrors() for e in rotor_errors]) if erring.any() else None
-        if erring.any() and not erring.all():
-            self._erring = erring
-        self._ops = lanes
-        self._constants = np.array([_rigid_body(body) for body in bodies]).T.copy()  # (5, B)
-        self.state = PlantState.from_columns(np.repeat(PlantState.at_rest().as_vector()[:, None], count, axis=1))
-
     def derivative(self, x, u, wrench_world) -> list:
-        """d/dt of the flat state [p, v, q, omega] (13 lane values) under total u = [T, tau_body] and the world
-        wrench [f, torque] (N, N m) (plant_kernels.derivative)."""
-        d = self._kernels.derivative(lanes.columns(x), lanes.columns(u), lanes.columns(wrench_world), self._constants)
-        return lanes.rows(d if lanes.is_lanes(x[0]) else d[:, 0])
+        """d/dt of the flat state [p, v, q, omega] (13 values) under total u = [T, tau_body] and the world wrench
+        [f, torque] (N, N m) (plant_kernels.derivative)."""
+        x, u, w = (np.array(v, dtype=float)[:, None] for v in (x, u, wrench_world))
+        return self._kernels.derivative(x, u, w, self._constants)[:, 0].tolist()
 
     def step(self, u_q: np.ndarray, dt: float, human: HumanWrench = no_push) -> np.ndarray:
         """Advance by dt (s) under the actuator commands u_q (the carrier: per-UAV, eq. 7); returns the total
         [T, tau] produced after rotor saturation, as the flight stack knows it: what acted on the body unless
         rotor_errors or a CoM offset make the body feel something else."""
         u = self.actuators.produced(u_q)
-        uf = u if self.rotors is None else self.rotors.acting(u_q, dt)
-        if self._erring is not None:  # the lanes without rotor errors feel the nominal [T, tau], as in their run
-            uf = np.where(self._erring, uf, u)
-        ops = self._ops
-        uf = ops.rows(uf)
+        uf = (u if self.rotors is None else self.rotors.acting(u_q, dt)).tolist()
         com = self.com_offset
         cx, cy, _ = com.at(self.time) if isinstance(com, ShiftingCom) else com
-        if isinstance(com, ShiftingCom) or cx or cy:  # torque about the true CoM: tau - c x (0, 0, T)
-            moved = (cx != 0) | (cy != 0)  # per lane (lanes: the offsets are a ShiftingCom); a shift may not have begun
-            uf = [uf[0], ops.where(moved, uf[1] - cy * uf[0], uf[1]), ops.where(moved, uf[2] + cx * uf[0], uf[2]),
-                  uf[3]]
+        if cx or cy:  # torque about the true CoM: tau - c x (0, 0, T) (a shift may not have begun)
+            uf = [uf[0], uf[1] - cy * uf[0], uf[2] + cx * uf[0], uf[3]]
         h = dt / self.substeps
         t = self.time
         times = [t]  # t, t + h/2, t + h, ...: the RK4's stages
         for _ in range(self.substeps):
             times += [t + h / 2, t + h]
             t += h
-        wrenches = np.array([self._push(human, s) for s in times], dtype=float).reshape(len(times), 6, -1)
-        x = self._kernels.rk4(lanes.columns(self.state.as_vector()), lanes.columns(uf), wrenches, self._constants, h)
-        self.state = PlantState.from_columns(x if ops is lanes else x[:, 0])
+        wrenches = np.array([self._push(human, s) for s in times], dtype=float).reshape(len(times), 6, 1)
+        x = self._kernels.rk4(self.state.as_vector()[:, None], np.array(uf)[:, None], wrenches, self._constants, h)
+        self.state = PlantState.from_columns(x[:, 0])
         self.time = t
         return u
 
     def _push(self, human: HumanWrench, t: float) -> np.ndarray:
-        """human(t) as a float (6,) or (6, B) array. The last one is kept: a step's last stage is the next step's
+        """human(t) as a float (6,) array. The last one is kept: a step's last stage is the next step's
         first and true_wrench's time (a push costs ~4 us; human must be a function of t alone, as HumanWrench is)."""
         last = self._last_push
         if last is not None and last[1] == t and last[0] == human:
             return last[2]
-        value = human(t)
-        value = np.asarray(value, dtype=float) if type(value) is np.ndarray else lanes.stack(value)
+        value = np.asarray(human(t), dtype=float)
         self._last_push = (human, t, value)
         return value
 
     def true_wrench(self, human: HumanWrench) -> np.ndarray:
         """[f_ex world (N), M_ex body (N m)] acting now: the quantities of eq. 5."""
-        rows = self._ops.rows
-        fx, fy, fz, mx, my, mz = rows(self._push(human, self.time))
-        body = self._kernels.body_torque(lanes.columns(self.state.quaternion), lanes.columns([mx, my, mz]))
-        return lanes.stack([fx, fy, fz, *rows(body if self._ops is lanes else body[:, 0])])
+        push = self._push(human, self.time)
+        quaternion = np.ascontiguousarray(self.state.quaternion.reshape(4, 1))
+        body = self._kernels.body_torque(quaternion, push[3:, None].copy())
+        return np.concatenate([push[:3], body[:, 0]])
 
     def attachment_wrenches(self, u_q: np.ndarray, human: HumanWrench = no_push) -> np.ndarray:
         """Forces f_j (world, N) and torques mu_j (body, N m) each quadrotor exerts on the beam (eq. 3),

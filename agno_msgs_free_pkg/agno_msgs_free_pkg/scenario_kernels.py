@@ -1,9 +1,9 @@
-"""A scenario's push (scenarios.py: its keyframes linearly interpolated), compiled (numba): one implementation for one
-scenario (Scenario.wrench), for B side by side (PushLanes) and for the compiled closed loop (loop_kernels).
+"""A scenario's push (scenarios.py: its keyframes linearly interpolated), compiled (numba): one implementation for
+Scenario.wrench and for the compiled closed loop (loop_kernels).
 
 Tables are lanes first: keyframe times (B, n) and rows [f_x, f_y, f_z, m_z] (B, n, 4), lane b's first count[b] entries
-its own; the push is lanes last, (6, B) [f world (N), torque world (N m)], as in lanes.py. Each lane runs the float
-forms these replaced (bisect_right and the interpolation of scenarios._between), bit for bit.
+its own (a scenario is B = 1: Scenario.push_table); the push is lanes last, (6, B) [f world (N), torque world (N m)].
+Each lane runs the float forms these replaced (bisect_right and the linear interpolation), bit for bit.
 """
 
 from __future__ import annotations

@@ -123,12 +123,17 @@ class Scenario:
 
     def wrench(self, t: float) -> np.ndarray:
         """[f_x, f_y, f_z, 0, 0, m_z] at time t (s): world force (N) and world torque (N m)."""
-        return self.lanes(t)[:, 0]
+        out = np.empty((6, 1))
+        _kernels().push(*self.push_table, float(t), out)
+        return out[:, 0]
 
     @functools.cached_property
-    def lanes(self) -> PushLanes:
-        """This scenario's push as a PushLanes of one lane (the kernel's tables; built at the first push)."""
-        return PushLanes([self])
+    def push_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The keyframes as scenario_kernels' one-lane table: times (1, n), rows [f_x, f_y, f_z, m_z] (1, n, 4) and
+        the count (1,) (built at the first push; loop_kernels.run reads it too)."""
+        table = self._table
+        return (np.ascontiguousarray(table[None, :, 0]), np.ascontiguousarray(table[None, :, 1:]),
+                np.array([len(table)], dtype=np.int64))
 
     def scaled(self, force: float, torque: float, name: str | None = None) -> Scenario:
         """The same profile with the forces times ``force`` and the torque times ``torque`` (> 0): paper70's pushes
@@ -145,25 +150,6 @@ class Scenario:
         last = (duration, *(np.interp(duration, table[:, 0], table[:, i]) for i in range(1, 5)))
         return Scenario(f"{self.name}[:{duration:g}s]", tuple(keep) + (tuple(float(v) for v in last),),
                         tuple(p for p in self.phases if p[0] < duration))
-
-
-class PushLanes:
-    """The pushes of B scenarios side by side (lanes.py): ``push(t)`` is the (6, B) array whose column b is
-    ``scenarios[b].wrench(t)``, the same values: one compiled kernel (scenario_kernels.push) for both."""
-
-    def __init__(self, scenarios) -> None:
-        tables = [np.asarray(s.keyframes, dtype=float) for s in scenarios]
-        size = max(len(table) for table in tables)
-        self.count = np.array([len(table) for table in tables], dtype=np.int64)
-        self.times, self.rows = np.zeros((len(tables), size)), np.zeros((len(tables), size, 4))
-        for b, table in enumerate(tables):  # lane b's entries past count[b] are never read
-            self.times[b, :len(table)], self.rows[b, :len(table)] = table[:, 0], table[:, 1:]
-        self._kernels = _kernels()
-
-    def __call__(self, t: float) -> np.ndarray:
-        out = np.empty((6, len(self.count)))
-        self._kernels.push(self.times, self.rows, self.count, float(t), out)
-        return out
 
 
 @functools.cache
@@ -391,6 +377,6 @@ class MeasurementNoise:
 
 def add_noise(eta: np.ndarray, eta_dot: np.ndarray, normals: np.ndarray,
               sigmas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(eta, eta_dot) plus standard normals (12,) scaled by sigmas (12,), or (6, B), (12, B) for B lanes."""
+    """(eta, eta_dot) plus standard normals (12,) scaled by sigmas (12,) (loop_kernels.run has the same)."""
     noise = normals * sigmas
     return eta + noise[:6], eta_dot + noise[6:]

@@ -271,7 +271,6 @@ def _run_compiled(loop: MeasuredPlant, bank: dict, driver: int, offset: np.ndarr
         if rotors is None else (True, rotors.matrix, rotors.scale, rotors.lag, rotors.tau, rotors._lagged.copy())
     rng_state = None if loop.noise is None else loop.rng.bit_generator.state
     normals = np.zeros((0, 12)) if loop.noise is None else loop.rng.standard_normal((steps, 12))
-    push = loop.scenario.lanes
     x = np.ascontiguousarray(plant.state.as_vector()[:, None])
     agno_x, ekf_x, ekf_p = np.zeros((len(agno), 31, 1)), np.zeros((len(ekf), 18, 1)), np.zeros((len(ekf), 1, 18, 18))
     ints = lambda rows: np.array(rows, dtype=np.int64)  # noqa: E731
@@ -279,8 +278,8 @@ def _run_compiled(loop: MeasuredPlant, bank: dict, driver: int, offset: np.ndarr
     cycles = np.zeros(len(estimators))
     args = (plant.substeps, np.arange(steps + 1) if pipeline is None else pipeline.bounds, x,
             np.array([plant.time, math.nan]), plant._constants, *plant.actuators.matrices(),
-            plant.actuators.limits.max_rotor_thrust, com_row, shifting, *rotor_args, push.times, push.rows,
-            push.count, normals, np.zeros(12) if loop.noise is None else loop.noise.sigmas(),
+            plant.actuators.limits.max_rotor_thrust, com_row, shifting, *rotor_args, *loop.scenario.push_table,
+            normals, np.zeros(12) if loop.noise is None else loop.noise.sigmas(),
             np.array([e._constants.values for _, e in agno]).reshape(len(agno), -1), agno_x,
             ints([row for row, _ in agno]),
             np.array([e._constants.q for _, e in ekf]).reshape(len(ekf), 18),
@@ -288,7 +287,7 @@ def _run_compiled(loop: MeasuredPlant, bank: dict, driver: int, offset: np.ndarr
             np.array([e._constants.p0 for _, e in ekf]).reshape(len(ekf), 18, 18),
             np.array([e._constants.body for _, e in ekf]).reshape(len(ekf), 5), _F_INDEX, ekf_x, ekf_p,
             ints([row for row, _ in ekf]), driver, offset, filt._pos[:, None].copy(), filt._vel[:, None].copy(),
-            filt._acc[:, None].copy(), filt._constants.table, filt._constants.at_start, controller._constants.k,
+            filt._acc[:, None].copy(), filt._constants.table, filt._constants.at_start, controller._gains,
             np.zeros((9, 1)), allocator._per_rotor, allocator._lower, allocator._upper, allocator.matrix,
             np.array(u, dtype=float), np.array(u_q, dtype=float)[:, None], rec, out, newest, cycles)
     chunk = steps if progress is None else PROGRESS_STEPS

@@ -26,8 +26,8 @@ Gain policies
   through K with no roll-off); 0 turns a channel's filter off.
 
 Implementation
-    An update is one compiled kernel (numba), agno_kernels.update, for every form and for B lanes (one observer is
-    B = 1; a lane's bits do not depend on B); the settings become agno_kernels.constants. It (and numba) loads when
+    An update is one compiled kernel (numba), agno_kernels.update, for every form (one observer is its B = 1); the
+    settings become agno_kernels.constants. It (and numba) loads when
     the first observer is built, not with the registry.
 """
 
@@ -39,10 +39,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import lanes
 from ..bounds import Bound
 from ..model import VehicleParams
-from .base import check_sample, sample_time
+from .base import check_sample
 
 # Ranges of the settings (the node's parameter descriptors use the same). The semi-implicit update is stable for
 # any gain, so the upper bounds only keep products finite; the lower bounds keep the time constants finite.
@@ -97,8 +96,7 @@ def _kernels():
 
 class _Constants:
     """The kernels' settings of a rigid body and an AgnoConfig (agno_kernels.constants), and the bandwidth form's
-    diagnostics (None in the paper form): constants in one object, which lanes.gather and scatter pass
-    over (they take an observer's arrays for its per-lane state)."""
+    diagnostics (None in the paper form)."""
 
     def __init__(self, kernels, params: VehicleParams, config: AgnoConfig) -> None:
         self.values = kernels.constants(params, config)
@@ -112,8 +110,7 @@ class AdaptiveGainObserver:
 
     An update is one compiled kernel, agno_kernels.update, in scalars per lane (J has J12 = 0, Theta^T is solved in
     closed form) because it runs at every sample beside a flight stack; test_agno checks it against the model's
-    matrix functions. One observer is B = 1, and the same kernel steps B runs at once on lanes (see WrenchEstimator,
-    lanes.py); the state is (31, B) (agno_kernels' rows), B = 1 for one observer.
+    matrix functions. The state is the kernel's (31, 1) (agno_kernels' rows).
     """
 
     def __init__(self, params: VehicleParams = VehicleParams(), dt: float = 0.01, config: AgnoConfig = AgnoConfig(),
@@ -126,42 +123,22 @@ class AdaptiveGainObserver:
         self.reset()
 
     def reset(self) -> None:
-        self._t: float | np.ndarray | None = None
-        self._state: np.ndarray | None = None  # (31, B) once primed, B = 1 for one observer
+        self._t: float | None = None
+        self._state: np.ndarray | None = None  # (31, 1) once primed: the kernel's one lane
 
-    def update(self, t: float | np.ndarray, eta, eta_dot, u) -> np.ndarray:
+    def update(self, t: float, eta, eta_dot, u) -> np.ndarray:
         dt, eta, rates, u = check_sample(self._t, t, eta, eta_dot, u)
         first = self._t is None
-        one = type(eta[0]) is float  # check_sample gives floats for one observer, (B,) arrays on lanes
-        if one:
-            z = np.array(eta + rates + u + [dt])[:, None]
-        else:
-            # dt is 0.0 on the first sample. concatenate: np.array of 17 rows takes 4x as long.
-            z = np.concatenate(eta + rates + u + [np.zeros(len(eta[0])) if first else dt]).reshape(17, -1)
-        if first:
-            x = np.zeros((self._kernels.STATE_ROWS, z.shape[1]))
-        else:  # C order: the kernel was loaded for it (lanes.gather's fancy indexing gives F order)
-            x = self._state if one else np.ascontiguousarray(self._state)
-        out = self._kernels.update(x, z, self._constants.values, first)  # advances x
-        self._t, self._state = sample_time(t), x
-        return out[:, 0] if one else out
+        x = np.zeros((self._kernels.STATE_ROWS, 1)) if first else self._state
+        out = self._kernels.update(x, np.array(eta + rates + u + [dt])[:, None], self._constants.values, first)
+        self._t, self._state = float(t), x  # the kernel advanced x
+        return out[:, 0]
 
     def diagnostics(self) -> dict[str, float]:
-        """kappa: scalar gain (or the largest bandwidth, rad/s); tau_c: convergence time constant (s, eq. 34). Arrays
-        (B,) on lanes in the paper form."""
+        """kappa: scalar gain (or the largest bandwidth, rad/s); tau_c: convergence time constant (s, eq. 34)."""
         if self._state is None:
             return {"kappa": 0.0, "tau_c": math.inf}
         if self._constants.envelope is not None:
             return dict(self._constants.envelope)
-        kappa, tau_c = self._state[self._kernels.KAPPA], self._state[self._kernels.TAU_C]
-        if type(self._t) is float:  # one observer
-            return {"kappa": float(kappa[0]), "tau_c": float(tau_c[0])}
-        return {"kappa": kappa.copy(), "tau_c": tau_c.copy()}
-
-
-def _max_eigenvalue(j) -> float | np.ndarray:
-    """Largest eigenvalue of the symmetric J from its five lane values (J11, J13, J22, J23, J33), per lane: the
-    kernels' closed form (agno_kernels.max_eigenvalues), a float for floats."""
-    kernels = _kernels()
-    largest = kernels.max_eigenvalues(lanes.columns(j), kernels.TWO)
-    return largest if lanes.is_lanes(*j) else float(largest[0])
+        state, kernels = self._state, self._kernels
+        return {"kappa": float(state[kernels.KAPPA, 0]), "tau_c": float(state[kernels.TAU_C, 0])}

@@ -47,10 +47,9 @@ Output: [w[:3], Theta^-T w[3:]] = [f_ex world (N), M_body (N m)] at the estimate
 Implementation
     An update is one compiled kernel (numba), ekf_kernels.update: the model, its Jacobian and the Taylor
     step (ekf_kernels.taylor: scalar closed forms per lane), the 18x18 covariance step (Phi, predict, solve,
-    Joseph: ekf_kernels.predict_correct) and the output (ekf_kernels.wrench_output), looping over B lanes.
-    One filter is B = 1; on lanes (B runs, lanes.py) x is (18, B) and P a (B, 18, 18) stack. A lane's bits
-    do not depend on B. test_ekf checks the kernels against a dense matrix reference built on model.py. They
-    (and numba) load when the first EKF is built, not with the registry.
+    Joseph: ekf_kernels.predict_correct) and the output (ekf_kernels.wrench_output); one filter is the kernels'
+    B = 1 (x (18, 1), P (1, 18, 18)). test_ekf checks the kernels against a dense matrix reference built on
+    model.py. They (and numba) load when the first EKF is built, not with the registry.
 """
 
 from __future__ import annotations
@@ -64,7 +63,7 @@ import numpy as np
 from .. import lanes
 from ..bounds import Bound
 from ..model import VehicleParams
-from .base import check_sample, sample_time
+from .base import check_sample
 
 Variances = float | tuple[float, ...]
 
@@ -156,8 +155,7 @@ def taylor_step(x: np.ndarray, u: np.ndarray, dt: float, params: VehicleParams) 
 
 class _Constants:
     """The diagonals q (18,) of Q = diag(q) dt and r (12,) of R and P0 (18, 18) of an EkfConfig, and the kernels'
-    rigid body [mass, g, Ixx, Iyy, Izz]: constants in one object, which lanes.gather and scatter pass
-    over (they take an EKF's arrays for its per-lane state)."""
+    rigid body [mass, g, Ixx, Iyy, Izz]."""
 
     def __init__(self, config: EkfConfig, params: VehicleParams) -> None:
         self.q = np.array(config.q_eta + config.q_eta_dot + config.q_wrench)
@@ -181,36 +179,28 @@ class ExtendedKalmanFilter:
         self.reset()
 
     def reset(self) -> None:
-        self._t: float | np.ndarray | None = None
+        self._t: float | None = None
         self._x = np.zeros(18)
         self._p = self._constants.p0.copy()
         self._nis = math.nan
 
-    def update(self, t: float | np.ndarray, eta, eta_dot, u) -> np.ndarray:
+    def update(self, t: float, eta, eta_dot, u) -> np.ndarray:
         """One predict-correct step (see WrenchEstimator); returns [f_ex (world, N), M_body (body, N m)]."""
         dt, eta, eta_dot, u = check_sample(self._t, t, eta, eta_dot, u)
         first = self._t is None
-        self._t = sample_time(t)
+        self._t = float(t)
         if first:
-            self._x = lanes.stack(eta + eta_dot + [0.0] * 6)
-            self._p = np.broadcast_to(self._constants.p0, (*np.shape(t), 18, 18)).copy()
-            return np.zeros((6, *np.shape(t)))
-        one = self._x.ndim == 1
+            self._x = np.array(eta + eta_dot + [0.0] * 6)
+            self._p = self._constants.p0.copy()
+            return np.zeros(6)
         c = self._constants
-        # C order for every array: the kernels were loaded for it (lanes.gather's fancy indexing gives F order).
         x, p, nis, wrench = self._kernels.update(
-            np.ascontiguousarray(self._x[:, None] if one else self._x),
-            np.ascontiguousarray(self._p[None] if one else self._p), lanes.columns(u), lanes.columns(eta + eta_dot),
-            _dt_stack(dt), c.body, _F_INDEX, c.q, c.r)
-        if one:
-            self._x, self._p, self._nis = x[:, 0], p[0], float(nis[0])
-            return wrench[:, 0]
-        self._x, self._p, self._nis = x, p, nis
-        return wrench
+            self._x[:, None], self._p[None], np.array(u)[:, None], np.array(eta + eta_dot)[:, None],
+            np.array([dt]), c.body, _F_INDEX, c.q, c.r)
+        self._x, self._p, self._nis = x[:, 0], p[0], float(nis[0])
+        return wrench[:, 0]
 
     def diagnostics(self) -> dict[str, float]:
         """trace_p_wrench: trace of the wrench covariance (mixed N^2 and (N m)^2); nis: normalized innovation
-        squared of the last update (chi^2 with 12 dof when consistent; nan before the first update). Arrays (B,)
-        on lanes."""
-        trace = np.trace(self._p[..., 12:, 12:], axis1=-2, axis2=-1)
-        return {"trace_p_wrench": trace if trace.ndim else float(trace), "nis": self._nis}
+        squared of the last update (chi^2 with 12 dof when consistent; nan before the first update)."""
+        return {"trace_p_wrench": float(np.trace(self._p[12:, 12:])), "nis": self._nis}
