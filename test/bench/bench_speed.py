@@ -3,12 +3,14 @@
     python test/bench/bench_speed.py [--repeats 5] [--duration 70]
 
 1. Wall time of ``run_closed_loop`` on noisy paper70 (seed 1; estimators agno, agno_tuned, ekf; driver agno; 7001
-   steps of 10 ms), best of --repeats, and its ratio to real time (simulated s / wall s).
+   steps of 10 ms), its compiled loop and its Python loop, best of --repeats, and their ratios to real time
+   (simulated s / wall s).
 2. Per-kernel cost (us/call, best of --repeats): each kernel replays, in the loop's order, the inputs it got in that
    run (the estimators the logged measurements and inputs, the admittance the driver's logged estimate, the
    controller the admittance's references, the allocator the controller's demands, the plant the per-UAV commands),
-   and the replay is checked to reproduce the run (max abs difference printed), so each number is the kernel's
-   share of the loop; "in loop" is the estimators' own cost measured inside the run (SimulationLog.us_per_step).
+   and the replay is checked to reproduce the run (max abs difference printed), so each number is the part's
+   share of the Python loop (which calls the parts as the nodes do); "in loop" is the estimators' own cost measured
+   inside that run (SimulationLog.us_per_step).
    "loop rest" is the wall time minus the replayed kernels: measurement noise, truth, logging, and the kernels'
    extra cost inside the loop (cold caches).
 3. Start-up of a node's core: a fresh interpreter's ``import agno_msgs_free_pkg.estimators`` and the first two
@@ -42,10 +44,10 @@ DT = 0.01  # s, the loop's control period
 SEED = 1
 
 
-def closed_loop(scenario: Scenario) -> SimulationLog:
-    """The benchmarked run: noisy scenario, seed SEED, ESTIMATORS, driver DRIVER."""
+def closed_loop(scenario: Scenario, compiled: bool = True) -> SimulationLog:
+    """The benchmarked run: noisy scenario, seed SEED, ESTIMATORS, driver DRIVER; its compiled or Python loop."""
     return run_closed_loop(scenario, ESTIMATORS, driver=DRIVER, noise=MeasurementNoise(),
-                           rng=np.random.default_rng(SEED), dt=DT)
+                           rng=np.random.default_rng(SEED), dt=DT, compiled=compiled)
 
 
 def best_of(repeats: int, run: Callable[[], object]) -> tuple[float, object]:
@@ -135,20 +137,24 @@ def main() -> int:
     scenario = get_scenario("paper70")
     if args.duration < scenario.duration:
         scenario = scenario.shortened(args.duration)
-    wall, log = best_of(args.repeats, lambda: closed_loop(scenario))
-    n = len(log.t)
+    walls = {}
+    for compiled in (True, False):
+        walls[compiled], log = best_of(args.repeats, lambda compiled=compiled: closed_loop(scenario, compiled))
+    wall, n = walls[False], len(log.t)
     print(f"closed loop: {scenario.name}, noise seed {SEED}, estimators {','.join(ESTIMATORS)}, driver {DRIVER}, "
           f"{n} steps of {DT * 1e3:g} ms")
-    print(f"  wall {wall:.3f} s (best of {args.repeats}), {scenario.duration / wall:.1f}x real time, "
-          f"{1e6 * wall / n:.1f} us/step")
+    for compiled, name in ((True, "compiled loop (loop_kernels)"), (False, "Python loop (compiled=False)")):
+        print(f"  {name}: wall {walls[compiled]:.3f} s (best of {args.repeats}), "
+              f"{scenario.duration / walls[compiled]:.1f}x real time, {1e6 * walls[compiled] / n:.1f} us/step")
     cost, check = kernel_table(log, scenario, args.repeats)
-    # Kernels run slower inside the loop than replayed alone (each finds the caches full of the others): the rest
-    # holds that besides the loop's own work.
+    # The Python loop calls each part as the nodes do; kernels run slower inside it than replayed alone (each finds
+    # the caches full of the others): the rest holds that besides the loop's own work.
     cost["loop rest (noise, truth, logging, caches)"] = 1e6 * wall / n - sum(cost.values())
-    print(f"  {'kernel (replayed alone)':<42}{'us/call':>9}{'share':>8}{'in loop':>9}")
+    print(f"  {'part (replayed alone, as a node calls it)':<42}{'us/call':>9}{'share':>8}{'in loop':>9}")
     for name, us in cost.items():
         in_loop = log.us_per_step.get(name.removesuffix(".update"))
         print(f"  {name:<42}{us:>9.1f}{us / (1e6 * wall / n):>8.1%}" + ("" if in_loop is None else f"{in_loop:>9.1f}"))
+    print("  (share: of the Python loop's step; in loop: that loop's own measure)")
     print("  replay vs run, max abs difference: " + ", ".join(f"{k} {v:.1e}" for k, v in check.items()))
     imports, first = startup(args.repeats)
     print(f"start-up: import agno_msgs_free_pkg.estimators {1e3 * imports:.0f} ms (fresh interpreter); "
