@@ -6,6 +6,9 @@ input applied over (t_{k-1}, t_k]; the driving estimate moves the admittance ref
 controller and allocator compute per-UAV commands; the plant integrates to t_{k+1} and reports the
 input it actually produced (after rotor saturation), which is what estimators are told next step.
 
+The loop runs as one compiled kernel (loop_kernels.run, the parts' own kernels in this order) for the paper's carrier
+without faults or an admittance dead band, and in Python otherwise (or with ``compiled=False``): the same bits.
+
 With ``faults`` (a :class:`~agno_msgs_free_pkg.faults.FaultConfig`) the estimators do not get the samples
 directly but through lossy odometry and control links, each reacting as its ROS node would
 (:class:`~agno_msgs_free_pkg.faults.EstimatorLinks`); estimates[name][k] is then the estimate that node has
