@@ -10,7 +10,7 @@ import pytest
 from agno_msgs_free_pkg.allocation import ControlAllocator, feasible_scale
 from agno_msgs_free_pkg.control import AttitudeGains, FlightController, PositionGains, Reference, sig
 from agno_msgs_free_pkg.model import VehicleParams, body_torque, coriolis_matrix, euler_rate_matrix, inertia_tensor
-from test_kernels_speedup import controller_reference, reference_scale
+from test_kernels_speedup import assert_update_is_the_vector_form, reference_scale
 
 from agno_msgs_free_pkg import allocation_kernels, control_kernels
 
@@ -82,16 +82,11 @@ def test_update_matches_the_vector_form_with_the_tilt_limit_and_other_gains():
         ctl = FlightController(P, *gains)
         ctl.update(0.0, *random_step(rng))
         ctl.disturbance = rng.normal(size=3) * 5
-        disturbance, tilt = ctl.disturbance, np.array(ctl._tilt)
         dt = rng.uniform(0.005, 0.02)
         eta, eta_dot, ref = random_step(rng)
         if n % 4 < 2:
             eta[:2] += 30.0  # far off: beyond the tilt limit
-        out = ctl.update(dt, eta, eta_dot, ref)
-        expected, d, tilt_next = controller_reference(ctl, dt, eta, eta_dot, ref, disturbance, tilt)
-        np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-10)
-        np.testing.assert_allclose(ctl.disturbance, d, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(ctl._tilt, tilt_next, rtol=1e-12, atol=1e-12)
+        assert_update_is_the_vector_form(ctl, dt, eta, eta_dot, ref)
 
 
 def test_one_run_raises_where_the_float_form_raised():

@@ -66,6 +66,16 @@ def controller_reference(ctl: FlightController, dt: float, eta, eta_dot, ref: Re
     return np.r_[thrust, tau], d, np.r_[angle, rate]
 
 
+def assert_update_is_the_vector_form(ctl: FlightController, dt: float, eta, eta_dot, ref: Reference) -> None:
+    """One update of ctl (primed) against controller_reference from its state before: command, d^ and tilt filter."""
+    disturbance, tilt = ctl.disturbance, np.array(ctl._tilt)
+    out = ctl.update(dt, eta, eta_dot, ref)
+    expected, d, tilt_next = controller_reference(ctl, dt, eta, eta_dot, ref, disturbance, tilt)
+    np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(ctl.disturbance, d, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(ctl._tilt, tilt_next, rtol=1e-12, atol=1e-12)
+
+
 def test_controller_update_matches_the_vector_form():
     rng = np.random.default_rng(21)
     for _ in range(40):
@@ -75,17 +85,12 @@ def test_controller_update_matches_the_vector_form():
                          np.r_[rng.normal(size=3), 0, 0, -0.05])
         ctl.update(0.0, eta0, rng.normal(size=6) * 0.3, ref0)  # starts the tilt filter and the clock
         ctl.disturbance = rng.normal(size=3) * 5
-        disturbance, tilt = ctl.disturbance, np.array(ctl._tilt)
         dt = rng.uniform(0.005, 0.02)
         eta = np.r_[rng.normal(size=3), rng.uniform(-0.4, 0.4, 2), rng.uniform(-3, 3)]
         eta_dot = rng.normal(size=6) * 0.5
         ref = Reference(np.r_[rng.normal(size=3), 0, 0, rng.uniform(-3, 3)], rng.normal(size=6) * 0.3,
                         rng.normal(size=6) * 0.3)
-        out = ctl.update(dt, eta, eta_dot, ref)
-        expected, d, tilt_next = controller_reference(ctl, dt, eta, eta_dot, ref, disturbance, tilt)
-        np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-10)
-        np.testing.assert_allclose(ctl.disturbance, d, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(ctl._tilt, tilt_next, rtol=1e-12, atol=1e-12)
+        assert_update_is_the_vector_form(ctl, dt, eta, eta_dot, ref)
 
 
 def test_controller_takes_a_numpy_time_and_keeps_python_floats():

@@ -174,7 +174,8 @@ class CarrierActuators:
     def produced(self, u_q: np.ndarray) -> np.ndarray:
         """[T, tau] (4,) for u_q (8,)."""
         out = np.empty((4, 1))
-        _kernels().carrier_produced(np.reshape(np.asarray(u_q, dtype=float), (8, 1)), *self.matrices(),
+        # C order: the kernel was loaded for it (a strided u_q would compile another specialization).
+        _kernels().carrier_produced(np.ascontiguousarray(u_q, dtype=float).reshape(8, 1), *self.matrices(),
                                     self.limits.max_rotor_thrust, out)
         return out[:, 0]
 

@@ -31,8 +31,8 @@ from .estimators.agno_kernels import update as agno_update
 from .estimators.ekf_kernels import update as ekf_update
 from .kernel_support import JIT
 from .model import SINGULAR_COS_PHI
-from .plant_kernels import body_z_and_torque, measure_lane, rk4, rotor_acting
-from .scenario_kernels import push_lane
+from .plant_kernels import body_z_and_torque, com_at, measure_lane, rk4, rotor_acting
+from .scenario_kernels import push
 
 OK, REFUSED, CONTROL_FAILED = 0, 1, 2  # statuses: the run finished; an estimator would refuse sample k; see above
 
@@ -67,16 +67,11 @@ def _refused(t: float, sample: np.ndarray) -> bool:
 
 
 @numba.njit(**JIT)
-def _plant_push(times, rows, count, t, out) -> None:
-    push_lane(times[0], rows[0], count[0], t, out)
-
-
-@numba.njit(**JIT)
 def run(k_begin: int, k_end: int, dt: float, substeps: int, arrivals: np.ndarray,
         x: np.ndarray, clock: np.ndarray, body: np.ndarray, to_rotors: np.ndarray, from_rotors: np.ndarray,
-        gamma: np.ndarray, top: float, com: np.ndarray, shifting: bool,
+        gamma: np.ndarray, top: float, com: np.ndarray,
         erring: bool, rotor_matrix: np.ndarray, scale: np.ndarray, lag: np.ndarray, tau: np.ndarray,
-        lagged: np.ndarray, push_times: np.ndarray, push_rows: np.ndarray, push_count: np.ndarray,
+        lagged: np.ndarray, push_times: np.ndarray, push_rows: np.ndarray,
         normals: np.ndarray, sigmas: np.ndarray,
         agno_c: np.ndarray, agno_x: np.ndarray, agno_row: np.ndarray,
         ekf_q: np.ndarray, ekf_r: np.ndarray, ekf_p0: np.ndarray, ekf_body: np.ndarray, f_index: np.ndarray,
@@ -90,8 +85,8 @@ def run(k_begin: int, k_end: int, dt: float, substeps: int, arrivals: np.ndarray
     arrivals (steps + 1,): the odometry samples arrivals[k]..arrivals[k + 1] - 1 arrive at step k (faults.DelayLine;
     k..k without latency). x (13, 1) and clock [time (s), stamp of the newest sample taken (s)]: the plant's state
     and time, and the loop's; body (5, 1) the rigid body; to_rotors, from_rotors, gamma, top: the carrier's
-    actuators (allocation_kernels.carrier_produced); com [start x, y, end x, y, t0, ramp] (m, s): the CoM offset,
-    sliding if ``shifting`` (plant.ShiftingCom), else start; if ``erring`` the rotors (rotor_matrix, scale, lag,
+    actuators (allocation_kernels.carrier_produced); com [start (3), end (3), t0, ramp] (m, s): the CoM offset
+    (plant.ShiftingCom; a static one starts and ends there); if ``erring`` the rotors (rotor_matrix, scale, lag,
     tau, lagged: plant_kernels.rotor_acting) act instead of the nominal; push_*: the scenario's table
     (scenario_kernels, one lane). normals (steps, 12) or none (0 rows: no noise), sigmas (12,). The AGNO observers
     (agno_kernels constants and states) and EKFs (constants, states) write newest[row] (names, 6), held in est
@@ -102,10 +97,10 @@ def run(k_begin: int, k_end: int, dt: float, substeps: int, arrivals: np.ndarray
     cycles (names,): each estimator's CPU cycles (added). Returns (status, step): OK and k_end, or the status and
     the step it stopped at (that step only partly recorded)."""
     h = dt / substeps
-    eta, eta_dot, push = np.empty(6), np.empty(6), np.empty(6)
+    eta, eta_dot, human = np.empty(6), np.empty(6), np.empty(6)
     wrenches, uf, target = np.empty((2 * substeps + 1, 6, 1)), np.empty((4, 1)), np.empty((len(to_rotors), 1))
     z_agno, z_ekf, u_col, dts = np.empty((17, 1)), np.empty((12, 1)), np.empty((4, 1)), np.empty(1)
-    wrench, signals, out = np.empty((4, 1)), np.empty((30, 1)), np.empty((13, 1))
+    wrench, signals, out, offset3 = np.empty((4, 1)), np.empty((30, 1)), np.empty((13, 1)), np.empty(3)
     noisy = len(normals) > 0
     for k in range(k_begin, k_end):
         measure_lane(x, 0, eta, eta_dot)
@@ -117,9 +112,10 @@ def run(k_begin: int, k_end: int, dt: float, substeps: int, arrivals: np.ndarray
                 rec[k, 18 + i] = eta_dot[i] + normals[k, 6 + i] * sigmas[6 + i]
         for i in range(4):
             rec[k, 24 + i] = u[i]
-        _plant_push(push_times, push_rows, push_count, clock[0], push)  # the true wrench now (plant.true_wrench)
-        _, _, _, b0, b1, b2 = body_z_and_torque(x[6, 0], x[7, 0], x[8, 0], x[9, 0], push[3], push[4], push[5])
-        rec[k, 34], rec[k, 35], rec[k, 36], rec[k, 37], rec[k, 38], rec[k, 39] = push[0], push[1], push[2], b0, b1, b2
+        push(push_times, push_rows, clock[0], human)  # the true wrench now (plant.true_wrench)
+        _, _, _, b0, b1, b2 = body_z_and_torque(x[6, 0], x[7, 0], x[8, 0], x[9, 0], human[3], human[4], human[5])
+        rec[k, 34], rec[k, 35], rec[k, 36] = human[0], human[1], human[2]
+        rec[k, 37], rec[k, 38], rec[k, 39] = b0, b1, b2
         for j in range(arrivals[k], arrivals[k + 1]):  # every consumer takes sample j, measured at t_j = j dt
             sample = rec[j, 12:28]
             t, first = j * dt, j == 0
@@ -185,23 +181,17 @@ def run(k_begin: int, k_end: int, dt: float, substeps: int, arrivals: np.ndarray
         if erring:
             carrier_forces(u_q, to_rotors, top, target)
             rotor_acting(target, rotor_matrix, scale, lag, tau, lagged, k > 0, dt, uf)
-        cx, cy, time = com[0], com[1], clock[0]
-        if shifting:  # plant.ShiftingCom.at
-            t0, ramp = com[4], com[5]
-            a = (time - t0) / (ramp if ramp > 0 else 1.0)
-            if not time <= t0:
-                if time >= t0 + ramp:
-                    cx, cy = com[2], com[3]
-                else:
-                    cx, cy = com[0] + a * (com[2] - com[0]), com[1] + a * (com[3] - com[1])
+        time = clock[0]
+        com_at(com[:3], com[3:6], com[6], com[7], time, offset3)  # plant.ShiftingCom.at (static: start = end)
+        cx, cy = offset3[0], offset3[1]
         if cx != 0 or cy != 0:  # torque about the true CoM: tau - c x (0, 0, T)
             uf[1, 0], uf[2, 0] = uf[1, 0] - cy * uf[0, 0], uf[2, 0] + cx * uf[0, 0]
-        wrenches[0, :, 0] = push
+        wrenches[0, :, 0] = human
         for s in range(substeps):
-            _plant_push(push_times, push_rows, push_count, time + h / 2, push)
-            wrenches[2 * s + 1, :, 0] = push
-            _plant_push(push_times, push_rows, push_count, time + h, push)
-            wrenches[2 * s + 2, :, 0] = push
+            push(push_times, push_rows, time + h / 2, human)
+            wrenches[2 * s + 1, :, 0] = human
+            push(push_times, push_rows, time + h, human)
+            wrenches[2 * s + 2, :, 0] = human
             time += h
         x[:] = rk4(x, uf, wrenches, body, h)
         clock[0] = time

@@ -70,14 +70,15 @@ class ShiftingCom:
             object.__setattr__(self, name, float(value))
 
     def at(self, t: float) -> tuple[float, float, float]:
-        """The CoM offset (body m) at time t (s) (loop_kernels.run has the same in its plant step)."""
-        t0, ramp = self.t0, self.ramp
-        if t <= t0:
-            return self.start
-        if t >= t0 + ramp:
-            return self.end
-        a = (t - t0) / ramp
-        return tuple(lo + a * (hi - lo) for lo, hi in zip(self.start, self.end))
+        """The CoM offset (body m) at time t (s) (plant_kernels.com_at, which the compiled loop calls too)."""
+        out = np.empty(3)
+        _kernels().com_at(*self._ends, self.t0, self.ramp, float(t), out)
+        return tuple(out.tolist())
+
+    @functools.cached_property
+    def _ends(self) -> tuple[np.ndarray, np.ndarray]:
+        """start and end as the kernel's arrays (built once: ``at`` runs at every plant step)."""
+        return np.array(self.start), np.array(self.end)
 
 
 ROTOR_ERROR_BOUNDS = {
@@ -156,7 +157,7 @@ class ImperfectRotors:
         return self.nominal.produced(command)
 
     def acting(self, command, dt: float) -> np.ndarray:
-        target = self._forces(np.asarray(command, dtype=float).reshape(-1, 1))
+        target = self._forces(np.ascontiguousarray(command, dtype=float).reshape(-1, 1))
         out = np.empty((4, 1))
         self._kernels.rotor_acting(target, self.matrix, self.scale, self.lag, self.tau, self._lagged, self._primed,
                                    float(dt), out)
@@ -187,10 +188,10 @@ class PlantState:
         return cls(x[0:3], x[3:6], x[6:10], x[10:13])
 
     def measurement(self) -> tuple[np.ndarray, np.ndarray]:
-        """(eta(), eta_dot()), compiled (plant_kernels.measurement: one quaternion -> Euler conversion)."""
-        eta, eta_dot = np.empty((6, 1)), np.empty((6, 1))
-        _kernels().measurement(self.as_vector()[:, None], eta, eta_dot)
-        return eta[:, 0], eta_dot[:, 0]
+        """(eta(), eta_dot()), compiled (plant_kernels.measure_lane: one quaternion -> Euler conversion)."""
+        eta, eta_dot = np.empty(6), np.empty(6)
+        _kernels().measure_lane(self.as_vector()[:, None], 0, eta, eta_dot)
+        return eta, eta_dot
 
     @classmethod
     def at_rest(cls, eta: np.ndarray | None = None) -> PlantState:

@@ -146,12 +146,17 @@ def measure_lane(x: np.ndarray, b: int, eta: np.ndarray, eta_dot: np.ndarray) ->
 
 
 @numba.njit(**JIT)
-def measurement(x: np.ndarray, eta: np.ndarray, eta_dot: np.ndarray) -> None:
-    """eta (6, B) and eta_dot (6, B) of the states x (13, B) (:func:`measure_lane` per lane)."""
-    a, d = np.empty(6), np.empty(6)
-    for b in range(x.shape[1]):
-        measure_lane(x, b, a, d)
-        eta[:, b], eta_dot[:, b] = a, d
+def com_at(start: np.ndarray, end: np.ndarray, t0: float, ramp: float, t: float, out: np.ndarray) -> None:
+    """out (3,) = plant.ShiftingCom's offset at time t (s): start (3,) until t0, linear to end (3,) over ramp s (0: a
+    jump), then end."""
+    if t <= t0:
+        out[:] = start
+    elif t >= t0 + ramp:
+        out[:] = end
+    else:
+        a = (t - t0) / ramp
+        for i in range(3):
+            out[i] = start[i] + a * (end[i] - start[i])
 
 
 def warm_up() -> None:
@@ -161,6 +166,7 @@ def warm_up() -> None:
     x[6] = 1.0
     rk4(x, np.zeros((4, 1)), np.zeros((5, 6, 1)), body, 0.005)
     body_torque(x[6:10].copy(), np.zeros((3, 1)))
-    measurement(x, np.empty((6, 1)), np.empty((6, 1)))
+    measure_lane(x, 0, np.empty(6), np.empty(6))
+    com_at(np.zeros(3), np.ones(3), 0.5, 1.0, 1.0, np.empty(3))
     rotor_acting(np.zeros((8, 1)), np.ones((4, 8)), np.ones((8, 1)), np.ones(1, dtype=np.bool_), np.ones(1),
                  np.zeros((8, 1)), True, 0.01, np.empty((4, 1)))

@@ -123,17 +123,15 @@ class Scenario:
 
     def wrench(self, t: float) -> np.ndarray:
         """[f_x, f_y, f_z, 0, 0, m_z] at time t (s): world force (N) and world torque (N m)."""
-        out = np.empty((6, 1))
+        out = np.empty(6)
         _kernels().push(*self.push_table, float(t), out)
-        return out[:, 0]
+        return out
 
     @functools.cached_property
-    def push_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The keyframes as scenario_kernels' one-lane table: times (1, n), rows [f_x, f_y, f_z, m_z] (1, n, 4) and
-        the count (1,) (built at the first push; loop_kernels.run reads it too)."""
-        table = self._table
-        return (np.ascontiguousarray(table[None, :, 0]), np.ascontiguousarray(table[None, :, 1:]),
-                np.array([len(table)], dtype=np.int64))
+    def push_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """The keyframes as scenario_kernels.push takes them: times (n,) and rows [f_x, f_y, f_z, m_z] (n, 4) (built
+        at the first push; loop_kernels.run reads them too)."""
+        return np.ascontiguousarray(self._table[:, 0]), np.ascontiguousarray(self._table[:, 1:])
 
     def scaled(self, force: float, torque: float, name: str | None = None) -> Scenario:
         """The same profile with the forces times ``force`` and the torque times ``torque`` (> 0): paper70's pushes

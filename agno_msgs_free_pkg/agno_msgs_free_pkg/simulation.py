@@ -267,8 +267,8 @@ def _run_compiled(loop: MeasuredPlant, bank: dict, driver: int, offset: np.ndarr
     agno = [(row, e) for row, e in enumerate(estimators) if type(e) is AdaptiveGainObserver]
     ekf = [(row, e) for row, e in enumerate(estimators) if type(e) is ExtendedKalmanFilter]
     com, rotors = plant.com_offset, plant.rotors
-    shifting = isinstance(com, ShiftingCom)
-    com_row = np.array([*com.start[:2], *com.end[:2], com.t0, com.ramp] if shifting else [*com[:2], *com[:2], 0, 0],
+    # [start, end, t0, ramp]: a static offset starts and ends where it is.
+    com_row = np.array([*com.start, *com.end, com.t0, com.ramp] if isinstance(com, ShiftingCom) else [*com, *com, 0, 0],
                        dtype=float)
     rotor_args = (False, np.zeros((4, 8)), np.ones((8, 1)), np.zeros(1, dtype=bool), np.ones(1), np.zeros((8, 1))) \
         if rotors is None else (True, rotors.matrix, rotors.scale, rotors.lag, rotors.tau, rotors._lagged.copy())
@@ -281,7 +281,7 @@ def _run_compiled(loop: MeasuredPlant, bank: dict, driver: int, offset: np.ndarr
     cycles = np.zeros(len(estimators))
     args = (plant.substeps, np.arange(steps + 1) if pipeline is None else pipeline.bounds, x,
             np.array([plant.time, math.nan]), plant._constants, *plant.actuators.matrices(),
-            plant.actuators.limits.max_rotor_thrust, com_row, shifting, *rotor_args, *loop.scenario.push_table,
+            plant.actuators.limits.max_rotor_thrust, com_row, *rotor_args, *loop.scenario.push_table,
             normals, np.zeros(12) if loop.noise is None else loop.noise.sigmas(),
             np.array([e._constants.values for _, e in agno]).reshape(len(agno), -1), agno_x,
             ints([row for row, _ in agno]),
